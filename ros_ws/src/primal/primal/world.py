@@ -1,0 +1,166 @@
+"""The gridworld's rules (paper Sections III-B, III-C, IV-B): moves, conflicts and rewards.
+
+Each timestep the agents' actions execute one after another in a fresh random
+order; a move off the map, into an obstacle or into a cell occupied at that
+moment fails (the agent stays and takes the collision penalty).  Sequential
+execution makes swaps impossible and lets an agent follow another only when
+the leader happens to move first.
+
+In training mode the policy samples only from :meth:`GridWorld.valid_actions`
+(no move into an obstacle, off the map, into another agent, or straight back
+to the previous cell); in test mode an invalid choice simply fails, i.e. the
+agent stays.  The ROS sim node resolves its steps with this same class.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .grid import DELTAS, NUM_ACTIONS, STAY, Cell
+
+
+@dataclass(frozen=True)
+class Rewards:
+    """Reward structure (paper Table I and Section IV-A1)."""
+
+    move: float = -0.3
+    stay_off_goal: float = -0.5
+    stay_on_goal: float = 0.0
+    collision: float = -2.0
+    blocking: float = -2.0
+    finish: float = 20.0
+
+
+@dataclass
+class StepResult:
+    rewards: np.ndarray  # float (n,)
+    executed: np.ndarray  # int (n,): the action that took effect (STAY when a move failed)
+    failed: np.ndarray  # bool (n,): a move was tried and failed
+    blocking: np.ndarray  # bool (n,): stayed on goal while blocking another agent (training only)
+    done: bool  # every agent on its goal after this step
+    order: np.ndarray = field(repr=False)  # the order the actions were executed in
+
+
+class GridWorld:
+    """Obstacles, agents and goals, with the paper's step rule.
+
+    ``grid`` is bool ``[y, x]`` (True = obstacle); cells are ``(x, y)``.
+    """
+
+    def __init__(
+        self,
+        grid: np.ndarray,
+        starts: Sequence[Cell],
+        goals: Sequence[Cell],
+        *,
+        training: bool = False,
+        rewards: Rewards = Rewards(),
+        rng: np.random.Generator | None = None,
+        blocking=None,
+    ):
+        self.grid = np.asarray(grid, dtype=bool)
+        self.positions = np.array(starts, dtype=np.int64).reshape(-1, 2)
+        self.goals = np.array(goals, dtype=np.int64).reshape(-1, 2)
+        if len(self.positions) != len(self.goals):
+            raise ValueError(f"{len(self.positions)} starts for {len(self.goals)} goals")
+        self.previous = self.positions.copy()
+        self.training = training
+        self.reward_config = rewards
+        self.rng = rng if rng is not None else np.random.default_rng()
+        # A callable(world, agent) -> bool deciding blocking; the reward uses it when given.
+        self.blocking_fn = blocking
+        h, w = self.grid.shape
+        self.occupancy = np.full((h, w), -1, dtype=np.int64)
+        for i, (x, y) in enumerate(self.positions):
+            if not (0 <= x < w and 0 <= y < h) or self.grid[y, x]:
+                raise ValueError(f"agent {i} starts on {(int(x), int(y))}, which is an obstacle or off the map")
+            if self.occupancy[y, x] >= 0:
+                raise ValueError(f"agents {self.occupancy[y, x]} and {i} both start on {(int(x), int(y))}")
+            self.occupancy[y, x] = i
+        self.t = 0
+
+    @property
+    def num_agents(self) -> int:
+        return len(self.positions)
+
+    def on_goal(self) -> np.ndarray:
+        return np.all(self.positions == self.goals, axis=1)
+
+    def all_on_goal(self) -> bool:
+        return bool(self.on_goal().all())
+
+    def _free_for(self, i: int, cell: np.ndarray) -> bool:
+        x, y = int(cell[0]), int(cell[1])
+        h, w = self.grid.shape
+        return 0 <= x < w and 0 <= y < h and not self.grid[y, x] and self.occupancy[y, x] < 0
+
+    def valid_actions(self, i: int) -> np.ndarray:
+        """bool (5,): actions agent ``i`` may take now (training-mode rules)."""
+        mask = np.zeros(NUM_ACTIONS, dtype=bool)
+        mask[STAY] = True
+        here = self.positions[i]
+        back_blocked = not np.array_equal(self.previous[i], here)
+        for a in range(1, NUM_ACTIONS):
+            target = here + DELTAS[a]
+            if back_blocked and np.array_equal(target, self.previous[i]):
+                continue
+            mask[a] = self._free_for(i, target)
+        return mask
+
+    def valid_action_masks(self) -> np.ndarray:
+        return np.stack([self.valid_actions(i) for i in range(self.num_agents)]) if self.num_agents else np.zeros((0, NUM_ACTIONS), bool)
+
+    def set_positions(self, positions: Sequence[Cell]) -> None:
+        """Place every agent (used to replay an expert plan); cells must be distinct and free."""
+        new = np.array(positions, dtype=np.int64).reshape(-1, 2)
+        self.occupancy[self.positions[:, 1], self.positions[:, 0]] = -1
+        self.previous = self.positions
+        self.positions = new
+        self.occupancy[new[:, 1], new[:, 0]] = np.arange(len(new))
+
+    def step(self, actions: Sequence[int]) -> StepResult:
+        """Execute one timestep; returns per-agent rewards and what happened."""
+        actions = np.asarray(actions, dtype=np.int64)
+        n = self.num_agents
+        if actions.shape != (n,):
+            raise ValueError(f"expected {n} actions, got shape {actions.shape}")
+        r = self.reward_config
+        rewards = np.zeros(n)
+        executed = np.zeros(n, dtype=np.int64)
+        failed = np.zeros(n, dtype=bool)
+        blocking = np.zeros(n, dtype=bool)
+        before = self.positions.copy()
+        order = self.rng.permutation(n)
+        for i in order:
+            a = int(actions[i])
+            here = self.positions[i]
+            if a == STAY:
+                rewards[i] = r.stay_on_goal if np.array_equal(here, self.goals[i]) else r.stay_off_goal
+                continue
+            if not 0 <= a < NUM_ACTIONS:
+                raise ValueError(f"agent {i}: action {a} is not in 0..{NUM_ACTIONS - 1}")
+            target = here + DELTAS[a]
+            back = self.training and np.array_equal(target, self.previous[i]) and not np.array_equal(here, self.previous[i])
+            if back or not self._free_for(i, target):
+                failed[i] = True
+                rewards[i] = r.collision
+                continue
+            self.occupancy[here[1], here[0]] = -1
+            self.occupancy[target[1], target[0]] = i
+            self.positions[i] = target
+            executed[i] = a
+            rewards[i] = r.move
+        self.previous = before
+        self.t += 1
+        if self.blocking_fn is not None:
+            for i in np.nonzero((actions == STAY) & np.all(self.positions == self.goals, axis=1))[0]:
+                if self.blocking_fn(self, int(i)):
+                    blocking[i] = True
+                    rewards[i] += r.blocking
+        done = self.all_on_goal()
+        if done:
+            rewards += r.finish
+        return StepResult(rewards, executed, failed, blocking, done, order)

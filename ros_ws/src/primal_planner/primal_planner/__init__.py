@@ -1,0 +1,1 @@
+"""PRIMAL fleet planning nodes: a per-robot planner and a batched fleet planner that run the learned policy on fleet state."""

@@ -1,0 +1,25 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "primal_sim"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        # Globbed so launch and parameter files install as soon as they are added.
+        ("share/" + package_name + "/launch", sorted(glob("launch/*.py") + glob("launch/*.xml") + glob("launch/*.yaml"))),
+        ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="primal fleet developers",
+    maintainer_email="primal-fleet@example.org",
+    description="PRIMAL fleet simulation and bring-up: the grid simulator node, the AGV bridge, an emulated AGV and Rerun visualisation.",
+    license="BSD-3-Clause",
+    entry_points={"console_scripts": []},
+)

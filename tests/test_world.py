@@ -1,0 +1,127 @@
+"""The paper's step rule and rewards on hand-built worlds (expected values worked out by hand)."""
+
+import numpy as np
+import pytest
+
+from primal.grid import EAST, NORTH, SOUTH, STAY, WEST
+from primal.world import GridWorld, Rewards
+
+
+def grid_from(rows):
+    """Rows written top line first, as they look on paper; '#' = obstacle."""
+    return np.array([[c == "#" for c in row] for row in rows[::-1]], dtype=bool)
+
+
+class FixedOrder:
+    """A generator stand-in whose permutation is a chosen order (the rule under test is the order's effect)."""
+
+    def __init__(self, order):
+        self.order = np.array(order)
+
+    def permutation(self, n):
+        assert n == len(self.order)
+        return self.order.copy()
+
+
+def test_move_stay_and_goal_rewards():
+    g = grid_from(["...", "...", "..."])
+    w = GridWorld(g, [(0, 0), (2, 2)], [(0, 1), (2, 2)], rng=np.random.default_rng(0))
+    res = w.step([NORTH, STAY])
+    assert res.rewards.tolist() == [-0.3 + 20.0, 0.0 + 20.0]  # both on goal: finish bonus to all
+    assert res.done
+    w = GridWorld(g, [(0, 0), (2, 2)], [(2, 0), (1, 1)], rng=np.random.default_rng(0))
+    res = w.step([EAST, STAY])
+    assert res.rewards.tolist() == [-0.3, -0.5]
+    assert w.positions.tolist() == [[1, 0], [2, 2]]
+    assert not res.done
+
+
+def test_north_is_plus_y_and_edges_fail():
+    g = grid_from(["..", ".."])
+    w = GridWorld(g, [(0, 0)], [(1, 1)])
+    w.step([NORTH])
+    assert w.positions.tolist() == [[0, 1]]
+    res = w.step([NORTH])  # off the top edge
+    assert res.failed.tolist() == [True] and res.rewards.tolist() == [-2.0]
+    assert w.positions.tolist() == [[0, 1]]
+    res = w.step([WEST])  # off the left edge
+    assert res.failed.tolist() == [True]
+    assert res.executed.tolist() == [STAY]
+
+
+def test_obstacle_move_fails_with_collision_penalty():
+    g = grid_from(["...", ".#.", "..."])
+    w = GridWorld(g, [(1, 0)], [(1, 2)])
+    res = w.step([NORTH])
+    assert res.failed.tolist() == [True] and res.rewards.tolist() == [-2.0]
+    assert w.positions.tolist() == [[1, 0]]
+
+
+def test_two_agents_into_one_cell_first_in_order_wins():
+    g = grid_from(["...", "...", "..."])
+    for order, winner in (([0, 1], 0), ([1, 0], 1)):
+        w = GridWorld(g, [(0, 1), (2, 1)], [(2, 2), (0, 2)], rng=FixedOrder(order))
+        res = w.step([EAST, WEST])
+        loser = 1 - winner
+        assert w.positions[winner].tolist() == [1, 1]
+        assert res.failed[loser] and not res.failed[winner]
+        assert res.rewards[loser] == -2.0 and res.rewards[winner] == -0.3
+
+
+def test_swap_is_impossible_and_following_depends_on_order():
+    g = grid_from(["...."])
+    w = GridWorld(g, [(0, 0), (1, 0)], [(1, 0), (0, 0)], rng=np.random.default_rng(1))
+    res = w.step([EAST, WEST])
+    assert res.failed.all()  # whatever the order, the other agent is still there
+    # Agent 0 follows agent 1 eastwards: succeeds only when the leader moves first.
+    w = GridWorld(g, [(0, 0), (1, 0)], [(3, 0), (2, 0)], rng=FixedOrder([1, 0]))
+    res = w.step([EAST, EAST])
+    assert not res.failed.any() and w.positions.tolist() == [[1, 0], [2, 0]]
+    w = GridWorld(g, [(0, 0), (1, 0)], [(3, 0), (2, 0)], rng=FixedOrder([0, 1]))
+    res = w.step([EAST, EAST])
+    assert res.failed.tolist() == [True, False] and w.positions.tolist() == [[0, 0], [2, 0]]
+
+
+def test_training_mode_valid_actions_forbid_going_back():
+    g = grid_from(["...", "...", "..."])
+    w = GridWorld(g, [(1, 1), (2, 1)], [(0, 0), (2, 2)], training=True)
+    # Before any move: STAY, NORTH, SOUTH, WEST valid; EAST is occupied by agent 1.
+    assert w.valid_actions(0).tolist() == [True, True, False, True, True]
+    w.step([WEST, STAY])
+    # Agent 0 came from the east: moving back EAST is forbidden; staying is fine.
+    assert w.valid_actions(0).tolist() == [True, True, False, True, False]
+    # Agent 1 stayed, so its previous cell is its current one: nothing extra is forbidden.
+    assert w.valid_actions(1).tolist() == [True, True, False, True, True]
+    w.step([STAY, STAY])
+    assert w.valid_actions(0)[EAST]  # after a wait, going back is allowed again
+
+
+def test_test_mode_allows_going_back():
+    g = grid_from(["..."])
+    w = GridWorld(g, [(1, 0)], [(2, 0)])
+    w.step([WEST])
+    res = w.step([EAST])
+    assert not res.failed.any() and w.positions.tolist() == [[1, 0]]
+
+
+def test_blocking_penalty_applies_only_when_staying_on_goal():
+    g = grid_from(["...."])
+    calls = []
+
+    def always_blocking(world, i):
+        calls.append(i)
+        return True
+
+    w = GridWorld(g, [(0, 0), (3, 0)], [(0, 0), (2, 0)], blocking=always_blocking, rewards=Rewards())
+    res = w.step([STAY, STAY])
+    assert calls == [0]  # agent 1 is not on its goal
+    assert res.blocking.tolist() == [True, False]
+    assert res.rewards.tolist() == [0.0 - 2.0, -0.5]
+
+
+def test_bad_starts_are_rejected():
+    g = grid_from([".#"])
+    with pytest.raises(ValueError, match="obstacle"):
+        GridWorld(g, [(1, 0)], [(0, 0)])
+    with pytest.raises(ValueError, match="both start"):
+        GridWorld(g, [(0, 0), (0, 0)], [(0, 0), (0, 0)])
