@@ -125,3 +125,25 @@ def test_bad_starts_are_rejected():
         GridWorld(g, [(1, 0)], [(0, 0)])
     with pytest.raises(ValueError, match="both start"):
         GridWorld(g, [(0, 0), (0, 0)], [(0, 0), (0, 0)])
+
+
+def test_blocking_label_corridor_and_detour():
+    from primal.blocking import BlockingJudge
+
+    # Agent 0 rests on its goal in a dead-end corridor that agent 1 must enter.
+    g = grid_from(["#####", "....#", "#####"])
+    w = GridWorld(g, [(1, 1), (3, 1)], [(1, 1), (0, 1)], blocking=BlockingJudge(g))
+    assert w.blocking_labels().tolist() == [True, False]  # without agent 0, agent 1's path becomes feasible
+    res = w.step([STAY, WEST])
+    assert res.blocking.tolist() == [True, False] and res.rewards[0] == -2.0
+    # The same with an 11-step detour: blocking only when the detour is more than 10 steps longer.
+    rows = ["#######", "#.....#", "#.###.#", "#.###.#", "#.###.#", "#.###.#", "#.....#", "#######"]
+    g = grid_from(rows)
+    # Agent 0 sits at (1, 4) on the west column; agent 1 goes from (1, 5) to (1, 3): 2 steps straight,
+    # or around the block through the east column: 2 + 4 + 4 + 2 ... = 14 steps.
+    w = GridWorld(g, [(1, 4), (1, 5)], [(1, 4), (1, 3)], blocking=BlockingJudge(g))
+    assert w.blocking_labels().tolist() == [True, False]
+    g2 = grid_from(["#####", "#...#", "#.#.#", "#...#", "#####"])
+    # A 2-step detour is not blocking.
+    w = GridWorld(g2, [(1, 2), (1, 1)], [(1, 2), (1, 3)], blocking=BlockingJudge(g2))
+    assert w.blocking_labels().tolist() == [False, False]

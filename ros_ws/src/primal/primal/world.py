@@ -39,7 +39,7 @@ class StepResult:
     rewards: np.ndarray  # float (n,)
     executed: np.ndarray  # int (n,): the action that took effect (STAY when a move failed)
     failed: np.ndarray  # bool (n,): a move was tried and failed
-    blocking: np.ndarray  # bool (n,): stayed on goal while blocking another agent (training only)
+    blocking: np.ndarray  # bool (n,): stayed on goal while blocking another agent (when blocking is judged)
     done: bool  # every agent on its goal after this step
     order: np.ndarray = field(repr=False)  # the order the actions were executed in
 
@@ -97,21 +97,37 @@ class GridWorld:
         h, w = self.grid.shape
         return 0 <= x < w and 0 <= y < h and not self.grid[y, x] and self.occupancy[y, x] < 0
 
-    def valid_actions(self, i: int) -> np.ndarray:
-        """bool (5,): actions agent ``i`` may take now (training-mode rules)."""
-        mask = np.zeros(NUM_ACTIONS, dtype=bool)
-        mask[STAY] = True
-        here = self.positions[i]
-        back_blocked = not np.array_equal(self.previous[i], here)
-        for a in range(1, NUM_ACTIONS):
-            target = here + DELTAS[a]
-            if back_blocked and np.array_equal(target, self.previous[i]):
-                continue
-            mask[a] = self._free_for(i, target)
-        return mask
-
     def valid_action_masks(self) -> np.ndarray:
-        return np.stack([self.valid_actions(i) for i in range(self.num_agents)]) if self.num_agents else np.zeros((0, NUM_ACTIONS), bool)
+        """bool (n, 5): the actions each agent may take now under the training-mode rules.
+
+        STAY is always valid; a move is valid into a free cell of the map not
+        occupied by another agent, and not straight back to the cell the agent
+        left at the previous step.
+        """
+        n = self.num_agents
+        h, w = self.grid.shape
+        targets = self.positions[:, None, :] + DELTAS[None, :, :]  # (n, 5, 2)
+        x, y = targets[..., 0], targets[..., 1]
+        inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+        xc, yc = np.clip(x, 0, w - 1), np.clip(y, 0, h - 1)
+        mask = inside & ~self.grid[yc, xc] & (self.occupancy[yc, xc] < 0)
+        moved = np.any(self.previous != self.positions, axis=1)
+        back = np.all(targets == self.previous[:, None, :], axis=2) & moved[:, None]
+        mask &= ~back
+        mask[:, STAY] = True
+        return mask if n else np.zeros((0, NUM_ACTIONS), dtype=bool)
+
+    def valid_actions(self, i: int) -> np.ndarray:
+        """bool (5,): the actions agent ``i`` may take now (see :meth:`valid_action_masks`)."""
+        return self.valid_action_masks()[i]
+
+    def blocking_labels(self) -> np.ndarray:
+        """bool (n,): agents resting on their goal while blocking another agent (needs ``blocking``)."""
+        labels = np.zeros(self.num_agents, dtype=bool)
+        if self.blocking_fn is not None:
+            for i in np.nonzero(self.on_goal())[0]:
+                labels[i] = bool(self.blocking_fn(self, int(i)))
+        return labels
 
     def set_positions(self, positions: Sequence[Cell]) -> None:
         """Place every agent (used to replay an expert plan); cells must be distinct and free."""
@@ -121,8 +137,13 @@ class GridWorld:
         self.positions = new
         self.occupancy[new[:, 1], new[:, 0]] = np.arange(len(new))
 
-    def step(self, actions: Sequence[int]) -> StepResult:
-        """Execute one timestep; returns per-agent rewards and what happened."""
+    def step(self, actions: Sequence[int], blocking_labels: np.ndarray | None = None) -> StepResult:
+        """Execute one timestep; returns per-agent rewards and what happened.
+
+        An agent that stays on its goal while blocking another (judged on the
+        state before the step; ``blocking_labels`` when the caller already
+        computed :meth:`blocking_labels`) takes the blocking penalty.
+        """
         actions = np.asarray(actions, dtype=np.int64)
         n = self.num_agents
         if actions.shape != (n,):
@@ -132,6 +153,12 @@ class GridWorld:
         executed = np.zeros(n, dtype=np.int64)
         failed = np.zeros(n, dtype=bool)
         blocking = np.zeros(n, dtype=bool)
+        staying_on_goal = (actions == STAY) & self.on_goal()
+        if blocking_labels is not None:
+            blocking = staying_on_goal & np.asarray(blocking_labels, dtype=bool)
+        elif self.blocking_fn is not None:
+            for i in np.nonzero(staying_on_goal)[0]:
+                blocking[i] = bool(self.blocking_fn(self, int(i)))
         before = self.positions.copy()
         order = self.rng.permutation(n)
         for i in order:
@@ -155,11 +182,7 @@ class GridWorld:
             rewards[i] = r.move
         self.previous = before
         self.t += 1
-        if self.blocking_fn is not None:
-            for i in np.nonzero((actions == STAY) & np.all(self.positions == self.goals, axis=1))[0]:
-                if self.blocking_fn(self, int(i)):
-                    blocking[i] = True
-                    rewards[i] += r.blocking
+        rewards[blocking] += r.blocking
         done = self.all_on_goal()
         if done:
             rewards += r.finish

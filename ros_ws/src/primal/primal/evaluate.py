@@ -1,0 +1,230 @@
+"""The paper's evaluation study (Section V-A): success rate and path length per world cell.
+
+A *cell* is (world side, obstacle density, team size).  Every planner runs on
+the very same seeded instances of a cell.  Results go to a JSON file that is
+rewritten after every cell, so a long study can be stopped and resumed
+(``resume=True`` skips cells already in the file), and to a PNG of success
+against team size per (side, density), with the paper's numbers beside ours.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import paper_results
+from .errors import InputError
+from .instances import random_instance
+from .plans import makespan, sum_of_costs, validate_plan
+
+QUICK_CELLS = [(10, 0.3, 4), (10, 0.3, 8), (20, 0.3, 8), (40, 0.1, 16)]
+
+
+@dataclass(frozen=True)
+class Cell:
+    size: int
+    density: float
+    agents: int
+
+    @property
+    def key(self) -> str:
+        return f"{self.size}/{self.density:g}/{self.agents}"
+
+
+def paper_cells(sizes=paper_results.SIZES, densities=paper_results.DENSITIES) -> list[Cell]:
+    return [Cell(s, d, n) for s in sizes for d in densities for n in paper_results.team_sizes(s)]
+
+
+def parse_cells(spec: str) -> list[Cell]:
+    """``"10:0.3:4,8,16;40:0.1:64"`` -> cells; ``"quick"`` and ``"paper"`` are presets."""
+    if spec == "quick":
+        return [Cell(*c) for c in QUICK_CELLS]
+    if spec == "paper":
+        return paper_cells()
+    cells = []
+    for part in filter(None, (p.strip() for p in spec.split(";"))):
+        try:
+            size, density, agents = part.split(":")
+            cells += [Cell(int(size), float(density), int(n)) for n in agents.split(",")]
+        except ValueError:
+            raise InputError("--cells", f"{part!r} is not SIZE:DENSITY:N[,N...]") from None
+    if not cells:
+        raise InputError("--cells", "no cells given")
+    return cells
+
+
+def cell_instances(cell: Cell, count: int, seed: int):
+    """The ``count`` instances of a cell, the same for every planner and every run."""
+    rng = np.random.default_rng([seed, cell.size, int(round(cell.density * 1000)), cell.agents])
+    return [random_instance(rng, cell.size, cell.density, cell.agents) for _ in range(count)]
+
+
+class PlannerSpec:
+    """A planner named on the command line: ``primal``, ``primal-sample``, ``cbs``, ``odrm:E``, ``lacam``..."""
+
+    def __init__(self, name: str, model: str | None, time_limits: dict[str, float], seed: int):
+        self.name = name
+        self.seed = seed
+        base, _, arg = name.partition(":")
+        self.base = base
+        if base in ("primal", "primal-sample"):
+            from .policy.rollout import PolicyRunner
+
+            self.runner = PolicyRunner.from_file(model, mode="sample" if base == "primal-sample" else "greedy", seed=seed)
+        elif base == "odrm":
+            try:
+                self.epsilon = float(arg or 1.0)
+            except ValueError:
+                raise InputError("--planners", f"{name!r}: odrm takes an inflation, e.g. odrm:1.5") from None
+        elif base not in ("cbs", "prioritized"):
+            raise InputError("--planners", f"unknown planner {name!r} (primal, primal-sample, cbs, odrm:E, prioritized)")
+        self.time_limit = time_limits.get(base, 60.0)
+
+    def run(self, inst, k: int) -> dict:
+        from .policy.rollout import paper_step_cap, run_episode
+
+        t0 = time.perf_counter()
+        if self.base.startswith("primal"):
+            res = run_episode(self.runner, inst.grid, inst.starts, inst.goals, paper_step_cap(inst.grid.shape[0]), seed=self.seed + k)
+            paths, solved = res.paths, res.solved
+            out = {"solved": solved, "steps": res.steps, "on_goal": res.on_goal}
+        else:
+            from .planners import cbs, odrm, prioritized
+
+            module = {"cbs": cbs, "odrm": odrm, "prioritized": prioritized}[self.base]
+            kwargs = {"epsilon": self.epsilon} if self.base == "odrm" else {}
+            res = module.plan(inst.grid, inst.starts, inst.goals, time_limit=self.time_limit, **kwargs)
+            paths, solved = res.paths, res.solved
+            out = {"solved": solved, "reason": res.reason}
+        if solved:
+            validate_plan(inst.grid, inst.starts, inst.goals, paths)
+            out.update(makespan=makespan(paths, inst.goals), sum_of_costs=sum_of_costs(paths, inst.goals))
+        out["runtime_s"] = time.perf_counter() - t0
+        return out
+
+
+def summarise(cell: Cell, planner: str, runs: list[dict]) -> dict:
+    solved = [r for r in runs if r["solved"]]
+    med = lambda xs: statistics.median(xs) if xs else None  # noqa: E731
+    return {
+        "cell": cell.key, "size": cell.size, "density": cell.density, "agents": cell.agents, "planner": planner,
+        "instances": len(runs), "success": len(solved) / len(runs) if runs else 0.0,
+        "mean_makespan": statistics.fmean(r["makespan"] for r in solved) if solved else None,
+        "mean_sum_of_costs": statistics.fmean(r["sum_of_costs"] for r in solved) if solved else None,
+        "median_runtime_s": med([r["runtime_s"] for r in runs]),
+        "mean_on_goal_fraction": statistics.fmean(r["on_goal"] / cell.agents for r in runs) if runs and "on_goal" in runs[0] else None,
+    }
+
+
+def run_study(
+    cells: list[Cell],
+    planners: list[str],
+    instances: int,
+    out: str | os.PathLike,
+    model: str | None = None,
+    seed: int = 0,
+    time_limits: dict[str, float] | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    skip_after_failures: bool = True,
+) -> dict:
+    """Run every planner on every cell; returns (and writes) the results document.
+
+    With ``skip_after_failures``, a planner that solved nothing in a cell is
+    not run on larger teams of the same side and density (recorded as 0%),
+    as a study of this size would otherwise spend days on timeouts.
+    """
+    from tqdm import tqdm
+
+    limits = dict(paper_results.TIMEOUTS_S) | (time_limits or {})
+    out = Path(out)
+    doc = {"seed": seed, "instances": instances, "time_limits_s": limits, "model": model, "results": []}
+    if resume and out.exists():
+        doc = json.loads(out.read_text())
+    done = {(r["cell"], r["planner"]) for r in doc["results"]}
+    specs = [PlannerSpec(p, model, limits, seed) for p in planners]
+    dead: set[tuple[str, int, float]] = set()
+    todo = [(c, s) for c in cells for s in specs if (c.key, s.name) not in done]
+    bar = tqdm(total=len(todo) * instances, desc="eval", unit="run", disable=not progress, dynamic_ncols=True)
+    for cell in cells:
+        insts = None
+        for spec in specs:
+            if (cell.key, spec.name) in done:
+                continue
+            if skip_after_failures and (spec.name, cell.size, cell.density) in dead:
+                row = summarise(cell, spec.name, [])
+                row["skipped"] = "solved none of a smaller team"
+                bar.update(instances)
+            else:
+                insts = insts or cell_instances(cell, instances, seed)
+                runs = []
+                for k, inst in enumerate(insts):
+                    runs.append(spec.run(inst, k))
+                    bar.update(1)
+                    bar.set_postfix(cell=cell.key, planner=spec.name)
+                row = summarise(cell, spec.name, runs)
+                if row["success"] == 0.0:
+                    dead.add((spec.name, cell.size, cell.density))
+            doc["results"].append(row)
+            tmp = out.with_suffix(".tmp")
+            tmp.write_text(json.dumps(doc, indent=1))
+            os.replace(tmp, out)
+    bar.close()
+    return doc
+
+
+def print_table(doc: dict) -> None:
+    rows = doc["results"]
+    planners = list(dict.fromkeys(r["planner"] for r in rows))
+    cells = list(dict.fromkeys(r["cell"] for r in rows))
+    by = {(r["cell"], r["planner"]): r for r in rows}
+    head = f"{'cell (side/density/agents)':<28}" + "".join(f"{p:>16}" for p in planners) + f"{'paper PRIMAL':>14}"
+    print(head)
+    print("-" * len(head))
+    for c in cells:
+        size, density, agents = c.split("/")
+        paper = paper_results.PRIMAL_SUCCESS.get((int(size), float(density)), {}).get(int(agents))
+        line = f"{c:<28}"
+        for p in planners:
+            r = by.get((c, p))
+            line += f"{'' if r is None else f'{100 * r['success']:.0f}%':>16}"
+        line += f"{'' if paper is None else f'{100 * paper:.0f}%':>14}"
+        print(line)
+
+
+def plot_study(doc: dict, path: str | os.PathLike) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = doc["results"]
+    groups = list(dict.fromkeys((r["size"], r["density"]) for r in rows))
+    cols = min(4, len(groups))
+    nrows = (len(groups) + cols - 1) // cols
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.4 * nrows), squeeze=False)
+    for ax, (size, density) in zip(axes.flat, groups):
+        for planner in dict.fromkeys(r["planner"] for r in rows):
+            pts = sorted((r["agents"], r["success"]) for r in rows if (r["size"], r["density"], r["planner"]) == (size, density, planner))
+            if pts:
+                ax.plot(*zip(*pts), marker="o", label=planner)
+        paper = paper_results.PRIMAL_SUCCESS.get((size, density))
+        if paper:
+            ax.plot(list(paper), list(paper.values()), "k--", marker="x", label="PRIMAL (paper)")
+        ax.set_xscale("log", base=2)
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_title(f"{size}x{size}, density {density:g}")
+        ax.set_xlabel("agents")
+        ax.set_ylabel("success")
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(groups):]:
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

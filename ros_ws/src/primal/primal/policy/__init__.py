@@ -1,0 +1,1 @@
+"""The PRIMAL policy: network, model files, and running it in a world."""

@@ -1,0 +1,88 @@
+"""Model files: safetensors weights with the network and observation config as metadata.
+
+A model file loads without running any code (no pickle).  Every way a file can
+be wrong (missing, truncated, not safetensors, wrong shapes, missing config)
+becomes one :class:`~primal.errors.InputError` line naming the file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import load_file, save_file
+
+from ..errors import InputError
+from .network import NetConfig, PrimalNet
+
+MODEL_FILE = "primal.safetensors"
+
+
+def default_model_path() -> Path:
+    """The shipped model: ``$PRIMAL_MODEL`` if set, else ``models/primal.safetensors`` of the checkout."""
+    env = os.environ.get("PRIMAL_MODEL")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve()
+    for base in here.parents:
+        candidate = base / "models" / MODEL_FILE
+        if candidate.is_file():
+            return candidate
+    # Nothing found: name the place a checkout keeps it, so the error says where to look.
+    return here.parents[5] / "models" / MODEL_FILE if len(here.parents) > 5 else Path("models") / MODEL_FILE
+
+
+def save_model(path: str | os.PathLike, net: PrimalNet, extra: dict | None = None) -> None:
+    """Write weights plus ``{"net": config, ...extra}`` (e.g. the observation's distance cap)."""
+    meta = {"format": "primal-fleet/1", "net": json.dumps(net.config.to_dict())}
+    for k, v in (extra or {}).items():
+        meta[k] = json.dumps(v)
+    tensors = {k: v.detach().contiguous().cpu() for k, v in net.state_dict().items()}
+    tmp = Path(str(path) + ".tmp")
+    save_file(tensors, str(tmp), metadata=meta)
+    os.replace(tmp, path)
+
+
+def read_metadata(path: str | os.PathLike) -> dict:
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise InputError(path, "model file not found")
+    try:
+        with safe_open(path, framework="pt") as f:
+            raw = f.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as e:
+        raise InputError(path, f"not a readable safetensors model ({str(e).splitlines()[0]})") from None
+    if raw.get("format") != "primal-fleet/1" or "net" not in raw:
+        raise InputError(path, "not a primal-fleet model (metadata lacks format/net)")
+    try:
+        return {k: json.loads(v) for k, v in raw.items() if k != "format"}
+    except json.JSONDecodeError as e:
+        raise InputError(path, f"model metadata is not JSON ({e.msg})") from None
+
+
+def load_model(path: str | os.PathLike | None = None) -> tuple[PrimalNet, dict]:
+    """Load a model file; returns the network (eval mode) and its metadata."""
+    path = os.fspath(path if path is not None else default_model_path())
+    meta = read_metadata(path)
+    config = NetConfig.from_dict(meta["net"])
+    net = PrimalNet(config)
+    try:
+        state = load_file(path)
+    except (SafetensorError, OSError, ValueError) as e:
+        raise InputError(path, f"cannot read weights ({str(e).splitlines()[0]})") from None
+    expected = net.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    if missing or unexpected:
+        raise InputError(path, f"weights do not match the config: missing {missing[:3]}, unexpected {unexpected[:3]}")
+    for name, tensor in state.items():
+        if tensor.shape != expected[name].shape:
+            raise InputError(path, f"tensor {name} has shape {tuple(tensor.shape)}, config needs {tuple(expected[name].shape)}")
+        if not torch.isfinite(tensor).all():
+            raise InputError(path, f"tensor {name} holds NaN or infinite values")
+    net.load_state_dict(state)
+    net.eval()
+    return net, meta

@@ -1,0 +1,119 @@
+"""Running the learned policy: batched decisions with per-agent LSTM state, and test-mode episodes.
+
+:class:`PolicyRunner` is what every consumer of the policy calls (``primal
+solve``, evaluation, the planner nodes, the fleet planner): observation in,
+action and probabilities out, each agent's recurrent state kept by id.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..grid import Cell
+from ..observation import ObservationBuilder
+from ..world import GridWorld
+from .model_io import load_model
+from .network import PrimalNet
+
+DECISION_MODES = ("greedy", "sample")
+
+
+def paper_step_cap(world_size: int) -> int:
+    """The paper's episode caps at test time: 256, 384 for worlds of 80+, 512 for 160+."""
+    return 256 + (128 if world_size >= 80 else 0) + (128 if world_size >= 160 else 0)
+
+
+class PolicyRunner:
+    """A loaded network plus the recurrent state of every agent it decides for.
+
+    ``mode`` "greedy" takes the most likely action (the paper's test rule);
+    "sample" draws from the policy's distribution.
+    """
+
+    def __init__(self, net: PrimalNet, meta: dict | None = None, mode: str = "greedy", seed: int | None = None):
+        if mode not in DECISION_MODES:
+            raise ValueError(f"decision mode {mode!r} is not one of {DECISION_MODES}")
+        self.net = net.eval()
+        self.meta = meta or {}
+        self.mode = mode
+        self.rng = np.random.default_rng(seed)
+        self.distance_cap = self.meta.get("observation", {}).get("distance_cap")
+        self._state: dict[Hashable, tuple[torch.Tensor, torch.Tensor]] = {}
+
+    @classmethod
+    def from_file(cls, path=None, mode: str = "greedy", seed: int | None = None) -> "PolicyRunner":
+        net, meta = load_model(path)
+        return cls(net, meta, mode, seed)
+
+    def observation_builder(self, grid: np.ndarray) -> ObservationBuilder:
+        return ObservationBuilder(grid, fov=self.net.config.fov, distance_cap=self.distance_cap)
+
+    def reset(self, keys: Sequence[Hashable] | None = None) -> None:
+        """Forget the recurrent state of ``keys`` (all agents by default)."""
+        if keys is None:
+            self._state.clear()
+        for k in keys or ():
+            self._state.pop(k, None)
+
+    @torch.no_grad()
+    def decide(self, keys: Sequence[Hashable], maps: np.ndarray, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Actions (int, (n,)) and probabilities ((n, 5)) for agents ``keys`` given their observations."""
+        n = len(keys)
+        if n == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 5), dtype=np.float32)
+        zero_h, zero_c = self.net.initial_state(1)
+        h = torch.cat([self._state.get(k, (zero_h, zero_c))[0] for k in keys])
+        c = torch.cat([self._state.get(k, (zero_h, zero_c))[1] for k in keys])
+        logits, _, _, (h, c) = self.net(torch.from_numpy(maps), torch.from_numpy(vectors), (h, c))
+        for i, k in enumerate(keys):
+            self._state[k] = (h[i : i + 1], c[i : i + 1])
+        probs = torch.softmax(logits, dim=1).numpy().astype(np.float32)
+        if self.mode == "greedy":
+            actions = probs.argmax(axis=1)
+        else:
+            cum = probs.cumsum(axis=1)
+            draws = self.rng.random((n, 1)) * cum[:, -1:]
+            actions = (draws > cum).sum(axis=1).clip(0, probs.shape[1] - 1)
+        return actions.astype(np.int64), probs
+
+
+@dataclass
+class EpisodeResult:
+    solved: bool
+    steps: int
+    paths: list[list[Cell]]
+    runtime_s: float
+    on_goal: int  # agents on their goal at the end
+
+
+def run_episode(
+    runner: PolicyRunner,
+    grid: np.ndarray,
+    starts: Sequence[Cell],
+    goals: Sequence[Cell],
+    max_steps: int,
+    seed: int | None = None,
+) -> EpisodeResult:
+    """Run the policy in the test-mode world until every agent is on its goal or ``max_steps``."""
+    t0 = time.perf_counter()
+    world = GridWorld(grid, starts, goals, rng=np.random.default_rng(seed))
+    builder = runner.observation_builder(world.grid)
+    keys = list(range(world.num_agents))
+    runner.reset()
+    paths = [[tuple(map(int, p))] for p in world.positions]
+    solved = world.all_on_goal()
+    steps = 0
+    while not solved and steps < max_steps:
+        maps, vectors = builder.build(world.positions, world.goals)
+        actions, _ = runner.decide(keys, maps, vectors)
+        result = world.step(actions)
+        steps += 1
+        for i, p in enumerate(world.positions):
+            paths[i].append((int(p[0]), int(p[1])))
+        solved = result.done
+    return EpisodeResult(solved, steps, paths, time.perf_counter() - t0, int(world.on_goal().sum()))

@@ -1,0 +1,1 @@
+"""Training the PRIMAL policy: configuration, expert demonstrations, the RL + imitation loop."""

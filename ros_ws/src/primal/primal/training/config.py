@@ -1,0 +1,126 @@
+"""Training configuration: one dataclass, every field documented, saved beside every checkpoint."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field, fields
+
+import yaml
+
+from ..errors import InputError
+from ..policy.network import NetConfig
+
+
+@dataclass
+class TrainConfig:
+    seed: int = 0
+    """Seed of every random draw (worlds, action sampling, network initialisation)."""
+    net: NetConfig = field(default_factory=NetConfig)
+    """Network widths (the paper: conv 128/256, hidden 512, LSTM 512)."""
+    distance_cap: float | None = 75.0
+    """Goal distance cap in the observation, used in training and at test time alike."""
+    num_envs: int = 3
+    """Environments stepped in parallel (the paper: 3)."""
+    num_agents: int | list[int] = 8
+    """Agents per environment: a number (the paper: 8) or an inclusive [min, max] range."""
+    sizes: list[int] = field(default_factory=lambda: [10, 40, 70])
+    """World sides to draw from (the paper: 10, 40, 70)."""
+    size_weights: list[float] = field(default_factory=lambda: [2.0, 1.0, 1.0])
+    """Relative probabilities of the sides (the paper: 10-worlds twice as likely)."""
+    density_mode: float = 0.33
+    """Peak of the triangular obstacle-density distribution on [0, 0.5]."""
+    imitation_probability: float = 0.5
+    """Probability that a round is an imitation (expert demonstration) round."""
+    imitation_warmup_rounds: int = 0
+    """Rounds at the start that are all imitation (0 = the paper: mixed from the first episode)."""
+    expert_epsilon: float = 2.0
+    """Inflation of the ODrM* expert (the paper: 2)."""
+    expert_time_limit: float = 5.0
+    """Seconds the expert may spend on one demonstration."""
+    episode_length: int = 256
+    """Steps per RL episode (the paper: 256)."""
+    update_every: int = 128
+    """Steps between gradient updates (the paper: 128)."""
+    gamma: float = 0.95
+    """Discount factor (the paper: 0.95)."""
+    learning_rate: float = 2e-5
+    """Nadam learning rate at the start (the paper: 2e-5)."""
+    lr_decay: float = 5e-5
+    """Learning rate = learning_rate / sqrt(1 + lr_decay * episode)."""
+    value_weight: float = 0.5
+    entropy_weight: float = 0.01
+    valid_weight: float = 0.5
+    blocking_weight: float = 0.5
+    imitation_valid_weight: float = 0.0
+    """Weight of the valid-action loss in imitation rounds (0 = the paper: behaviour cloning only)."""
+    grad_clip: float = 1000.0
+    """Gradient-norm clip (the authors' code: 1000)."""
+    rounds: int = 1000
+    """Training rounds to run (a round = num_envs episodes, RL or imitation)."""
+    checkpoint_every: int = 50
+    """Rounds between checkpoints (model file, curves, plot)."""
+    eval_every: int = 100
+    """Rounds between quick success evaluations on fixed instances (0 = never)."""
+    eval_instances: int = 20
+    """Instances per evaluation cell."""
+    demo_dirs: list[str] = field(default_factory=list)
+    """Folders of pre-generated demonstration shards to draw imitation rounds from."""
+    demo_workers: int = 1
+    """Background processes generating fresh demonstrations (0 = use demo_dirs only)."""
+    torch_threads: int = 1
+    """Threads torch may use in the training process."""
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "config") -> "TrainConfig":
+        known = {f.name: f for f in fields(cls)}
+        unknown = sorted(set(d) - set(known))
+        if unknown:
+            raise InputError(where, f"unknown fields {unknown} (known: {sorted(known)})")
+        d = dict(d)
+        if "net" in d:
+            d["net"] = NetConfig.from_dict(d["net"])
+        cfg = cls(**d)
+        cfg.validate(where)
+        return cfg
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "TrainConfig":
+        path = os.fspath(path)
+        try:
+            with open(path, encoding="utf-8") as f:
+                data = yaml.safe_load(f) or {}
+        except FileNotFoundError:
+            raise InputError(path, "no such file") from None
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            where = f"{path}:{mark.line + 1}" if mark else path
+            raise InputError(where, f"not valid YAML ({getattr(e, 'problem', e)})") from None
+        if not isinstance(data, dict):
+            raise InputError(path, "a training config must be a mapping of field: value")
+        return cls.from_dict(data, path)
+
+    def validate(self, where: str = "config") -> None:
+        checks = [
+            (self.num_envs >= 1, "num_envs must be at least 1"),
+            (0.0 <= self.imitation_probability <= 1.0, "imitation_probability must be in [0, 1]"),
+            (0.0 < self.gamma <= 1.0, "gamma must be in (0, 1]"),
+            (self.update_every >= 1 and self.episode_length >= 1, "update_every and episode_length must be positive"),
+            (len(self.sizes) == len(self.size_weights), "sizes and size_weights must have the same length"),
+            (self.learning_rate > 0, "learning_rate must be positive"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise InputError(where, message)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["net"] = self.net.to_dict()
+        return d
+
+    def dump(self, path: str | os.PathLike) -> None:
+        with open(path, "w", encoding="utf-8") as f:
+            yaml.safe_dump(self.to_dict(), f, sort_keys=False)
+
+    def fingerprint(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)

@@ -1,0 +1,138 @@
+"""Expert demonstrations: ODrM* plans on worlds from the training distribution, stored compactly.
+
+A demonstration is a world plus the expert's joint path; observations are
+rebuilt from it when training, so a shard of thousands of demonstrations is a
+few megabytes.  Shards are ``.npz`` files of plain arrays (no pickle).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..instances import TrainingDistribution
+from ..plans import pad_paths
+
+
+@dataclass
+class Demo:
+    grid: np.ndarray  # bool [y, x]
+    paths: np.ndarray  # int (T + 1, n, 2): joint positions, step 0 = starts, last = goals
+
+    @property
+    def goals(self) -> np.ndarray:
+        return self.paths[-1]
+
+    def actions(self) -> np.ndarray:
+        """int (T, n): the expert's action at each step."""
+        from ..grid import DELTAS
+
+        delta = self.paths[1:] - self.paths[:-1]
+        # Map each (dx, dy) to its action id through a 3x3 lookup.
+        lut = np.zeros((3, 3), dtype=np.int64)
+        for a, (dx, dy) in enumerate(DELTAS):
+            lut[dx + 1, dy + 1] = a
+        return lut[delta[..., 0] + 1, delta[..., 1] + 1]
+
+
+def expert_demo(rng: np.random.Generator, dist: TrainingDistribution, epsilon: float, time_limit: float, max_steps: int) -> Demo | None:
+    """One demonstration on a fresh world, or None when the expert gave up (timeout, no solution, too long)."""
+    from ..planners import odrm
+
+    inst = dist.sample(rng)
+    result = odrm.plan(inst.grid, inst.starts, inst.goals, epsilon=epsilon, time_limit=time_limit)
+    if not result.solved:
+        return None
+    paths = np.array(pad_paths(result.paths), dtype=np.int64).transpose(1, 0, 2)
+    if len(paths) - 1 > max_steps or len(paths) < 2:
+        return None
+    return Demo(inst.grid, paths)
+
+
+def save_shard(path: str | os.PathLike, demos: list[Demo]) -> None:
+    tmp = Path(str(path) + ".tmp.npz")
+    np.savez_compressed(
+        tmp,
+        sizes=np.array([d.grid.shape[0] for d in demos], dtype=np.int32),
+        widths=np.array([d.grid.shape[1] for d in demos], dtype=np.int32),
+        agents=np.array([d.paths.shape[1] for d in demos], dtype=np.int32),
+        lengths=np.array([d.paths.shape[0] for d in demos], dtype=np.int32),
+        grids=np.concatenate([d.grid.ravel() for d in demos]),
+        paths=np.concatenate([d.paths.ravel() for d in demos]).astype(np.int16),
+    )
+    os.replace(tmp, path)
+
+
+def load_shard(path: str | os.PathLike) -> list[Demo]:
+    with np.load(path, allow_pickle=False) as f:
+        sizes, widths, agents, lengths = f["sizes"], f["widths"], f["agents"], f["lengths"]
+        grids, paths = f["grids"], f["paths"].astype(np.int64)
+    out, gi, pi = [], 0, 0
+    for h, w, n, t in zip(sizes, widths, agents, lengths):
+        grid = grids[gi : gi + h * w].reshape(h, w)
+        p = paths[pi : pi + t * n * 2].reshape(t, n, 2)
+        gi += h * w
+        pi += t * n * 2
+        out.append(Demo(grid.astype(bool), p))
+    return out
+
+
+def load_demo_dirs(dirs: list[str]) -> list[Demo]:
+    demos: list[Demo] = []
+    for d in dirs:
+        for shard in sorted(Path(d).glob("*.npz")):
+            demos.extend(load_shard(shard))
+    return demos
+
+
+def _worker(queue, out_dir: str | None, seed: int, dist: TrainingDistribution, epsilon: float, time_limit: float, max_steps: int, shard_size: int):
+    import torch
+
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(seed)
+    pending: list[Demo] = []
+    shard_index = 0
+    while True:
+        demo = expert_demo(rng, dist, epsilon, time_limit, max_steps)
+        if demo is None:
+            continue
+        queue.put((demo.grid, demo.paths))
+        if out_dir is not None:
+            pending.append(demo)
+            if len(pending) >= shard_size:
+                save_shard(Path(out_dir) / f"demos-s{seed}-{shard_index:05d}-{int(time.time())}.npz", pending)
+                pending, shard_index = [], shard_index + 1
+
+
+class DemoStream:
+    """Background processes generating fresh demonstrations, optionally saving them as shards."""
+
+    def __init__(self, workers: int, seed: int, dist: TrainingDistribution, epsilon: float, time_limit: float, max_steps: int, out_dir: str | None = None, shard_size: int = 200):
+        ctx = mp.get_context("spawn")
+        self.queue = ctx.Queue(maxsize=256)
+        if out_dir is not None:
+            Path(out_dir).mkdir(parents=True, exist_ok=True)
+        self.procs = [
+            ctx.Process(target=_worker, args=(self.queue, out_dir, seed * 1000 + k, dist, epsilon, time_limit, max_steps, shard_size), daemon=True)
+            for k in range(workers)
+        ]
+        for p in self.procs:
+            p.start()
+
+    def get_nowait(self) -> Demo | None:
+        try:
+            grid, paths = self.queue.get_nowait()
+        except Exception:
+            return None
+        return Demo(grid, paths)
+
+    def close(self) -> None:
+        for p in self.procs:
+            p.terminate()
+        for p in self.procs:
+            p.join(timeout=5)

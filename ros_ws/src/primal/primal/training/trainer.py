@@ -1,0 +1,387 @@
+"""PRIMAL's training loop (paper Section IV): shared weights, RL and imitation rounds.
+
+Each round draws imitation or RL (``imitation_probability``):
+
+* imitation: ``num_envs`` ODrM* demonstrations are replayed, every agent's
+  observations rebuilt from the expert's joint path, and the behaviour-cloning
+  loss minimised (LSTM unrolled over the episode, truncated every
+  ``update_every`` steps);
+* RL: ``num_envs`` training-mode worlds of ``num_agents`` agents step in
+  lockstep for up to ``episode_length`` steps; actions are sampled among the
+  valid ones; every ``update_every`` steps (and at the end) the advantage
+  actor-critic loss (value, policy with bootstrapped advantage, entropy) plus
+  the valid-action and blocking losses is minimised.
+
+Everything needed to resume (weights, optimiser, counters, random states) is
+in ``run_dir/checkpoint.pt``, loadable with ``torch.load(weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..blocking import BlockingJudge
+from ..grid import NUM_ACTIONS
+from ..instances import TrainingDistribution, random_instance
+from ..observation import ObservationBuilder
+from ..policy.model_io import save_model
+from ..policy.network import PrimalNet
+from ..policy.rollout import PolicyRunner, run_episode
+from ..world import GridWorld
+from .config import TrainConfig
+from .demos import Demo, DemoStream, load_demo_dirs
+
+CURVE_FIELDS = [
+    "round", "episodes", "wall_s", "kind", "episode_length", "success", "on_goal_fraction",
+    "loss_value", "loss_policy", "entropy", "loss_valid", "loss_blocking", "loss_bc", "bc_accuracy", "lr",
+]
+# Fixed evaluation cells (side, density, agents), a small subset of the paper's study.
+EVAL_CELLS = [(10, 0.3, 4), (10, 0.3, 8), (20, 0.3, 8), (40, 0.1, 32)]
+EVAL_FIELDS = ["round", "episodes", "wall_s", "mode", "cell", "success", "mean_steps"]
+
+
+@dataclass
+class Segment:
+    """One stretch of up to ``update_every`` steps for a batch of agents, ready for a gradient step."""
+
+    maps: torch.Tensor  # (T, B, 4, fov, fov)
+    vectors: torch.Tensor  # (T, B, 3)
+    actions: torch.Tensor  # (T, B)
+    mask: torch.Tensor  # (T, B) float: 1 where the step counts
+    valid: torch.Tensor | None = None  # (T, B, 5)
+    returns: torch.Tensor | None = None  # (T, B)
+    blocking: torch.Tensor | None = None  # (T, B)
+
+
+def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    return (x * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+class Trainer:
+    def __init__(self, config: TrainConfig, run_dir: str | os.PathLike):
+        self.cfg = config
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        torch.set_num_threads(config.torch_threads)
+        torch.manual_seed(config.seed)
+        self.rng = np.random.default_rng(config.seed)
+        self.net = PrimalNet(config.net)
+        self.optimizer = torch.optim.NAdam(self.net.parameters(), lr=config.learning_rate)
+        self.round = 0
+        self.episodes = 0
+        self.wall_s = 0.0
+        self.dist = TrainingDistribution(
+            sizes=tuple(config.sizes),
+            size_weights=tuple(config.size_weights),
+            density_mode=config.density_mode,
+            num_agents=config.num_agents if isinstance(config.num_agents, int) else tuple(config.num_agents),
+        )
+        self.demo_pool: list[Demo] = load_demo_dirs(config.demo_dirs)
+        self.demo_uses = np.zeros(len(self.demo_pool), dtype=np.int64)
+        self.stream: DemoStream | None = None
+        self._resume()
+
+    # ----------------------------------------------------------------- persistence
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.run_dir / "checkpoint.pt"
+
+    def _resume(self) -> None:
+        if not self.checkpoint_path.exists():
+            self.cfg.dump(self.run_dir / "config.yaml")
+            return
+        ck = torch.load(self.checkpoint_path, weights_only=True)
+        self.net.load_state_dict(ck["net"])
+        self.optimizer.load_state_dict(ck["optimizer"])
+        self.round, self.episodes, self.wall_s = int(ck["round"]), int(ck["episodes"]), float(ck["wall_s"])
+        self.rng.bit_generator.state = ck["numpy_rng"]
+        torch.set_rng_state(ck["torch_rng"])
+
+    def save_checkpoint(self) -> None:
+        ck = {
+            "net": self.net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "round": self.round,
+            "episodes": self.episodes,
+            "wall_s": self.wall_s,
+            "numpy_rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+        }
+        tmp = self.checkpoint_path.with_suffix(".tmp")
+        torch.save(ck, tmp)
+        os.replace(tmp, self.checkpoint_path)
+        save_model(self.run_dir / "model.safetensors", self.net, self.model_metadata())
+        from .curves import plot_curves
+
+        plot_curves(self.run_dir)
+
+    def model_metadata(self) -> dict:
+        return {
+            "observation": {"distance_cap": self.cfg.distance_cap, "fov": self.cfg.net.fov},
+            "training": {"round": self.round, "episodes": self.episodes, "wall_s": round(self.wall_s, 1), "seed": self.cfg.seed},
+        }
+
+    def _append(self, name: str, fields: list[str], row: dict) -> None:
+        path = self.run_dir / name
+        new = not path.exists()
+        with open(path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields)
+            if new:
+                w.writeheader()
+            w.writerow({k: row.get(k, "") for k in fields})
+
+    # ----------------------------------------------------------------- learning
+    def _lr(self) -> float:
+        return self.cfg.learning_rate / math.sqrt(1.0 + self.cfg.lr_decay * self.episodes)
+
+    def _gradient_step(self, loss: torch.Tensor) -> None:
+        for g in self.optimizer.param_groups:
+            g["lr"] = self._lr()
+        self.optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.net.parameters(), self.cfg.grad_clip)
+        self.optimizer.step()
+
+    def _imitation_update(self, seg: Segment, state) -> tuple[dict, tuple]:
+        logits, _, _, new_state = self.net.forward_sequence(seg.maps, seg.vectors, state)
+        ce = F.cross_entropy(logits.flatten(0, 1), seg.actions.flatten(), reduction="none").view_as(seg.mask)
+        loss_bc = masked_mean(ce, seg.mask)
+        loss = loss_bc
+        if self.cfg.imitation_valid_weight > 0 and seg.valid is not None:
+            bce = F.binary_cross_entropy_with_logits(logits, seg.valid, reduction="none").mean(-1)
+            loss = loss + self.cfg.imitation_valid_weight * masked_mean(bce, seg.mask)
+        self._gradient_step(loss)
+        accuracy = masked_mean((logits.argmax(-1) == seg.actions).float(), seg.mask)
+        return {"loss_bc": loss_bc.item(), "bc_accuracy": accuracy.item()}, tuple(s.detach() for s in new_state)
+
+    def _rl_update(self, seg: Segment, state) -> dict:
+        c = self.cfg
+        logits, values, block_logits, _ = self.net.forward_sequence(seg.maps, seg.vectors, state)
+        logp_all = F.log_softmax(logits, dim=-1)
+        logp = logp_all.gather(-1, seg.actions.unsqueeze(-1)).squeeze(-1)
+        advantage = (seg.returns - values).detach()
+        loss_value = masked_mean((values - seg.returns) ** 2, seg.mask)
+        loss_policy = -masked_mean(logp * advantage, seg.mask)
+        entropy = masked_mean(-(logp_all.exp() * logp_all).sum(-1), seg.mask)
+        loss_valid = masked_mean(F.binary_cross_entropy_with_logits(logits, seg.valid, reduction="none").mean(-1), seg.mask)
+        loss_blocking = masked_mean(F.binary_cross_entropy_with_logits(block_logits, seg.blocking, reduction="none"), seg.mask)
+        loss = (
+            c.value_weight * loss_value + loss_policy - c.entropy_weight * entropy
+            + c.valid_weight * loss_valid + c.blocking_weight * loss_blocking
+        )
+        self._gradient_step(loss)
+        parts = {"loss_value": loss_value, "loss_policy": loss_policy, "entropy": entropy, "loss_valid": loss_valid, "loss_blocking": loss_blocking}
+        return {k: v.item() for k, v in parts.items()}
+
+    # ----------------------------------------------------------------- rounds
+    def _next_demos(self) -> list[Demo]:
+        demos: list[Demo] = []
+        while len(demos) < self.cfg.num_envs and self.stream is not None:
+            d = self.stream.get_nowait()
+            if d is None:
+                break
+            demos.append(d)
+        while len(demos) < self.cfg.num_envs and self.demo_pool:
+            # Least-used first so a fixed pool is cycled through evenly.
+            k = int(np.argmin(self.demo_uses + self.rng.random(len(self.demo_uses))))
+            self.demo_uses[k] += 1
+            demos.append(self.demo_pool[k])
+        return demos
+
+    def imitation_round(self, demos: list[Demo]) -> dict:
+        cfg = self.cfg
+        lengths = [len(d.paths) - 1 for d in demos]
+        t_max = max(lengths)
+        per = [d.paths.shape[1] for d in demos]
+        b = sum(per)
+        fov = cfg.net.fov
+        maps = np.zeros((t_max, b, 4, fov, fov), dtype=np.float32)
+        vectors = np.zeros((t_max, b, 3), dtype=np.float32)
+        actions = np.zeros((t_max, b), dtype=np.int64)
+        mask = np.zeros((t_max, b), dtype=np.float32)
+        col = 0
+        for d, n, t_len in zip(demos, per, lengths):
+            builder = ObservationBuilder(d.grid, fov=fov, distance_cap=cfg.distance_cap)
+            acts = d.actions()
+            for t in range(t_len):
+                m, v = builder.build(d.paths[t], d.goals)
+                maps[t, col : col + n] = m
+                vectors[t, col : col + n] = v
+            actions[:t_len, col : col + n] = acts
+            mask[:t_len, col : col + n] = 1.0
+            col += n
+        state = self.net.initial_state(b)
+        stats: dict[str, list[float]] = {}
+        for s in range(0, t_max, cfg.update_every):
+            e = min(s + cfg.update_every, t_max)
+            seg = Segment(torch.from_numpy(maps[s:e]), torch.from_numpy(vectors[s:e]), torch.from_numpy(actions[s:e]), torch.from_numpy(mask[s:e]))
+            out, state = self._imitation_update(seg, state)
+            for k, v in out.items():
+                stats.setdefault(k, []).append(v)
+        self.episodes += len(demos)
+        return {"kind": "il", "episode_length": float(np.mean(lengths)), **{k: float(np.mean(v)) for k, v in stats.items()}}
+
+    def rl_round(self) -> dict:
+        cfg = self.cfg
+        insts = [self.dist.sample(self.rng) for _ in range(cfg.num_envs)]
+        worlds = []
+        for inst in insts:
+            judge = BlockingJudge(inst.grid)
+            worlds.append(GridWorld(inst.grid, inst.starts, inst.goals, training=True, rng=self.rng, blocking=judge))
+        builders = [ObservationBuilder(w.grid, fov=cfg.net.fov, distance_cap=cfg.distance_cap) for w in worlds]
+        per = [w.num_agents for w in worlds]
+        b = sum(per)
+        spans = np.cumsum([0] + per)
+        state = self.net.initial_state(b)
+        done = np.zeros(cfg.num_envs, dtype=bool)
+        ended_at = np.full(cfg.num_envs, cfg.episode_length)
+        stats: dict[str, list[float]] = {}
+        t = 0
+        while t < cfg.episode_length and not done.all():
+            seg_len = min(cfg.update_every, cfg.episode_length - t)
+            seg_state = tuple(s.clone() for s in state)
+            buf = {k: [] for k in ("maps", "vectors", "actions", "rewards", "valid", "blocking", "mask", "terminal")}
+            for _ in range(seg_len):
+                if done.all():
+                    break
+                maps = np.zeros((b, 4, cfg.net.fov, cfg.net.fov), dtype=np.float32)
+                vectors = np.zeros((b, 3), dtype=np.float32)
+                valid = np.zeros((b, NUM_ACTIONS), dtype=np.float32)
+                blocking = np.zeros(b, dtype=np.float32)
+                alive = np.zeros(b, dtype=np.float32)
+                labels = []
+                for e, w in enumerate(worlds):
+                    sl = slice(spans[e], spans[e + 1])
+                    if done[e]:
+                        labels.append(None)
+                        continue
+                    maps[sl], vectors[sl] = builders[e].build(w.positions, w.goals)
+                    valid[sl] = w.valid_action_masks()
+                    lab = w.blocking_labels()
+                    labels.append(lab)
+                    blocking[sl] = lab
+                    alive[sl] = 1.0
+                with torch.no_grad():
+                    logits, _, _, state = self.net(torch.from_numpy(maps), torch.from_numpy(vectors), state)
+                probs = torch.softmax(logits, -1).numpy() * valid
+                probs /= probs.sum(1, keepdims=True).clip(min=1e-12)
+                cum = probs.cumsum(1)
+                actions = (self.rng.random((b, 1)) * cum[:, -1:] > cum).sum(1).clip(0, NUM_ACTIONS - 1)
+                rewards = np.zeros(b, dtype=np.float32)
+                terminal = np.zeros(b, dtype=np.float32)
+                for e, w in enumerate(worlds):
+                    if done[e]:
+                        continue
+                    sl = slice(spans[e], spans[e + 1])
+                    res = w.step(actions[sl], blocking_labels=labels[e])
+                    rewards[sl] = res.rewards
+                    if res.done:
+                        done[e] = True
+                        ended_at[e] = t + 1
+                        terminal[sl] = 1.0
+                for k, v in (("maps", maps), ("vectors", vectors), ("actions", actions), ("rewards", rewards), ("valid", valid), ("blocking", blocking), ("mask", alive), ("terminal", terminal)):
+                    buf[k].append(v)
+                t += 1
+            # Bootstrapped returns: V of the state after the segment where the episode goes on.
+            with torch.no_grad():
+                maps = np.zeros((b, 4, cfg.net.fov, cfg.net.fov), dtype=np.float32)
+                vectors = np.zeros((b, 3), dtype=np.float32)
+                for e, w in enumerate(worlds):
+                    if not done[e]:
+                        sl = slice(spans[e], spans[e + 1])
+                        maps[sl], vectors[sl] = builders[e].build(w.positions, w.goals)
+                _, next_value, _, _ = self.net(torch.from_numpy(maps), torch.from_numpy(vectors), state)
+            running = next_value.numpy() * np.repeat(~done, per)
+            rewards = np.array(buf["rewards"])
+            terminal = np.array(buf["terminal"])
+            returns = np.zeros_like(rewards)
+            for k in range(len(rewards) - 1, -1, -1):
+                running = rewards[k] + cfg.gamma * running * (1.0 - terminal[k])
+                returns[k] = running
+            seg = Segment(
+                maps=torch.from_numpy(np.array(buf["maps"])),
+                vectors=torch.from_numpy(np.array(buf["vectors"])),
+                actions=torch.from_numpy(np.array(buf["actions"], dtype=np.int64)),
+                mask=torch.from_numpy(np.array(buf["mask"])),
+                valid=torch.from_numpy(np.array(buf["valid"])),
+                returns=torch.from_numpy(returns.astype(np.float32)),
+                blocking=torch.from_numpy(np.array(buf["blocking"])),
+            )
+            for k, v in self._rl_update(seg, seg_state).items():
+                stats.setdefault(k, []).append(v)
+        self.episodes += cfg.num_envs
+        on_goal = np.mean([w.on_goal().mean() for w in worlds])
+        return {
+            "kind": "rl", "episode_length": float(ended_at.mean()), "success": float(done.mean()),
+            "on_goal_fraction": float(on_goal), **{k: float(np.mean(v)) for k, v in stats.items()},
+        }
+
+    # ----------------------------------------------------------------- evaluation
+    def evaluate(self) -> list[dict]:
+        rows = []
+        runner = PolicyRunner(self.net, self.model_metadata())
+        for mode in ("greedy", "sample"):
+            runner.mode = mode
+            for size, density, agents in EVAL_CELLS:
+                rng = np.random.default_rng(12345 + size * 1000 + agents)  # the same instances every time
+                solved, steps = 0, []
+                for _ in range(self.cfg.eval_instances):
+                    inst = random_instance(rng, size, density, agents)
+                    res = run_episode(runner, inst.grid, inst.starts, inst.goals, max_steps=256, seed=int(rng.integers(1 << 31)))
+                    solved += res.solved
+                    steps.append(res.steps)
+                rows.append({
+                    "round": self.round, "episodes": self.episodes, "wall_s": round(self.wall_s, 1), "mode": mode,
+                    "cell": f"{size}/{density}/{agents}", "success": solved / self.cfg.eval_instances, "mean_steps": float(np.mean(steps)),
+                })
+        self.net.train()
+        return rows
+
+    # ----------------------------------------------------------------- main loop
+    def run(self, rounds: int | None = None, progress: bool = True) -> None:
+        from tqdm import tqdm
+
+        cfg = self.cfg
+        target = cfg.rounds if rounds is None else self.round + rounds
+        if cfg.demo_workers > 0 and cfg.imitation_probability > 0:
+            self.stream = DemoStream(
+                cfg.demo_workers, cfg.seed + self.round, self.dist, cfg.expert_epsilon, cfg.expert_time_limit,
+                cfg.episode_length, out_dir=str(self.run_dir / "demos"),
+            )
+        bar = tqdm(total=target, initial=self.round, desc="training", unit="round", disable=not progress, dynamic_ncols=True)
+        try:
+            while self.round < target:
+                t0 = time.perf_counter()
+                self.net.train()
+                row = None
+                p_imitation = 1.0 if self.round < cfg.imitation_warmup_rounds else cfg.imitation_probability
+                if self.rng.random() < p_imitation:
+                    demos = self._next_demos()
+                    if len(demos) == cfg.num_envs:
+                        row = self.imitation_round(demos)
+                if row is None:
+                    row = self.rl_round()
+                self.round += 1
+                self.wall_s += time.perf_counter() - t0
+                row.update({"round": self.round, "episodes": self.episodes, "wall_s": round(self.wall_s, 2), "lr": self._lr()})
+                self._append("curves.csv", CURVE_FIELDS, row)
+                bar.update(1)
+                bar.set_postfix({k: (f"{row[k]:.3g}" if isinstance(row.get(k), float) else row.get(k)) for k in ("kind", "episode_length", "loss_bc", "success") if k in row})
+                if cfg.eval_every and self.round % cfg.eval_every == 0:
+                    for r in self.evaluate():
+                        self._append("eval.csv", EVAL_FIELDS, r)
+                if self.round % cfg.checkpoint_every == 0 or self.round == target:
+                    self.save_checkpoint()
+        finally:
+            bar.close()
+            if self.stream is not None:
+                self.stream.close()
