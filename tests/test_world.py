@@ -147,3 +147,18 @@ def test_blocking_label_corridor_and_detour():
     # A 2-step detour is not blocking.
     w = GridWorld(g2, [(1, 2), (1, 1)], [(1, 2), (1, 3)], blocking=BlockingJudge(g2))
     assert w.blocking_labels().tolist() == [False, False]
+
+
+def test_add_and_remove_agents_keep_occupancy_consistent():
+    g = grid_from(["....", "...."])
+    w = GridWorld(g, [(0, 0), (1, 0)], [(3, 0), (3, 1)])
+    with pytest.raises(ValueError, match="occupied by agent 1"):
+        w.add_agent((1, 0), (0, 1))
+    with pytest.raises(ValueError, match="obstacle or off the map"):
+        w.add_agent((4, 0), (0, 1))
+    assert w.add_agent((2, 1), (0, 1)) == 2
+    w.remove_agent(0)
+    assert w.positions.tolist() == [[1, 0], [2, 1]] and w.goals.tolist() == [[3, 1], [0, 1]]
+    assert w.occupancy[0, 1] == 0 and w.occupancy[1, 2] == 1 and (w.occupancy >= 0).sum() == 2
+    w.step([EAST, WEST])
+    assert w.positions.tolist() == [[2, 0], [1, 1]]

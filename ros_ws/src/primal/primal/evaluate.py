@@ -228,3 +228,35 @@ def plot_study(doc: dict, path: str | os.PathLike) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--cells", default="quick", help="'quick' (CI subset), 'paper' (the whole study) or SIZE:DENSITY:N[,N...];... (default: quick)")
+    p.add_argument("--planners", default="primal,odrm:10", help="comma-separated: primal, primal-sample, cbs, odrm:E, prioritized (default: primal,odrm:10)")
+    p.add_argument("--instances", type=int, default=20, help="instances per cell (default 20)")
+    p.add_argument("--model", help="model file (default: the shipped model)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the instances and of sampled decisions")
+    p.add_argument("--cbs-time-limit", type=float, default=paper_results.TIMEOUTS_S["cbs"], help="seconds per CBS instance (paper: 300)")
+    p.add_argument("--odrm-time-limit", type=float, default=paper_results.TIMEOUTS_S["odrm"], help="seconds per ODrM* instance (paper: 60)")
+    p.add_argument("--out", default="eval.json", help="results JSON (rewritten after every cell)")
+    p.add_argument("--plot", help="PNG of success against team size, with the paper's numbers")
+    p.add_argument("--resume", action="store_true", help="skip cells already in --out")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(args) -> int:
+    if args.instances < 1:
+        raise InputError("--instances", "must be at least 1")
+    cells = parse_cells(args.cells)
+    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
+    doc = run_study(
+        cells, planners, args.instances, args.out, model=args.model, seed=args.seed,
+        time_limits={"cbs": args.cbs_time_limit, "odrm": args.odrm_time_limit, "prioritized": args.odrm_time_limit},
+        resume=args.resume, progress=not args.no_progress,
+    )
+    print_table(doc)
+    if args.plot:
+        plot_study(doc, args.plot)
+        print(f"plot: {args.plot}")
+    print(f"results: {args.out}")
+    return 0

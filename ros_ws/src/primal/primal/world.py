@@ -129,6 +129,28 @@ class GridWorld:
                 labels[i] = bool(self.blocking_fn(self, int(i)))
         return labels
 
+    def add_agent(self, start: Cell, goal: Cell) -> int:
+        """Add an agent on a free, unoccupied cell; returns its index (the last one)."""
+        x, y = int(start[0]), int(start[1])
+        h, w = self.grid.shape
+        if not (0 <= x < w and 0 <= y < h) or self.grid[y, x]:
+            raise ValueError(f"start {(x, y)} is an obstacle or off the map")
+        if self.occupancy[y, x] >= 0:
+            raise ValueError(f"start {(x, y)} is occupied by agent {self.occupancy[y, x]}")
+        i = self.num_agents
+        self.positions = np.vstack([self.positions, [[x, y]]])
+        self.previous = np.vstack([self.previous, [[x, y]]])
+        self.goals = np.vstack([self.goals, [[int(goal[0]), int(goal[1])]]])
+        self.occupancy[y, x] = i
+        return i
+
+    def remove_agent(self, i: int) -> None:
+        """Remove agent ``i``; agents after it shift down by one index."""
+        keep = np.arange(self.num_agents) != i
+        self.positions, self.previous, self.goals = self.positions[keep], self.previous[keep], self.goals[keep]
+        self.occupancy[:] = -1
+        self.occupancy[self.positions[:, 1], self.positions[:, 0]] = np.arange(self.num_agents)
+
     def set_positions(self, positions: Sequence[Cell]) -> None:
         """Place every agent (used to replay an expert plan); cells must be distinct and free."""
         new = np.array(positions, dtype=np.int64).reshape(-1, 2)

@@ -103,21 +103,32 @@ class PrimalNet(nn.Module):
         logits, value, blocking = self.heads(h)
         return logits, value, blocking, (h, c)
 
-    def forward_sequence(self, maps, vectors, state, starts=None):
+    def forward_sequence(self, maps, vectors, state, mask=None):
         """Unroll over time. ``maps`` (T, B, 4, fov, fov), ``vectors`` (T, B, 3).
 
-        ``starts`` (T, B) bool resets the state where an episode begins.
+        ``mask`` (T, B), when given, marks the steps that count: the
+        convolutional features are computed for those only (padding of
+        shorter episodes costs nothing), and the recurrent state is held
+        where the mask is 0.
         Returns logits (T, B, 5), values (T, B), blocking logits (T, B), final state.
         """
         t_len, batch = maps.shape[:2]
-        feats = self.features(maps.flatten(0, 1), vectors.flatten(0, 1)).view(t_len, batch, -1)
+        flat_maps, flat_vectors = maps.flatten(0, 1), vectors.flatten(0, 1)
+        if mask is None:
+            feats = self.features(flat_maps, flat_vectors).view(t_len, batch, -1)
+        else:
+            on = mask.flatten() > 0
+            feats = torch.zeros(t_len * batch, self.config.hidden, dtype=maps.dtype)
+            feats[on] = self.features(flat_maps[on], flat_vectors[on])
+            feats = feats.view(t_len, batch, -1)
         h, c = state
         outs = []
         for t in range(t_len):
-            if starts is not None:
-                keep = (~starts[t]).float().unsqueeze(1)
-                h, c = h * keep, c * keep
-            h, c = self.lstm(feats[t], (h, c))
+            h_new, c_new = self.lstm(feats[t], (h, c))
+            if mask is not None:
+                keep = mask[t].unsqueeze(1) > 0
+                h_new, c_new = torch.where(keep, h_new, h), torch.where(keep, c_new, c)
+            h, c = h_new, c_new
             outs.append(h)
         hs = torch.stack(outs)
         logits, value, blocking = self.heads(hs)

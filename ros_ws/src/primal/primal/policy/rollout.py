@@ -8,6 +8,7 @@ action and probabilities out, each agent's recurrent state kept by id.
 from __future__ import annotations
 
 import time
+import zlib
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 
@@ -41,6 +42,7 @@ class PolicyRunner:
         self.net = net.eval()
         self.meta = meta or {}
         self.mode = mode
+        self.seed = 0 if seed is None else int(seed)
         self.rng = np.random.default_rng(seed)
         self.distance_cap = self.meta.get("observation", {}).get("distance_cap")
         self._state: dict[Hashable, tuple[torch.Tensor, torch.Tensor]] = {}
@@ -60,9 +62,20 @@ class PolicyRunner:
         for k in keys or ():
             self._state.pop(k, None)
 
+    def _draws(self, keys: Sequence[Hashable], step: int | None) -> np.ndarray:
+        """Uniform draws for sampling; keyed by (seed, agent, step) when ``step`` is given, so that
+        one runner deciding for many agents and many runners deciding for one agent each agree."""
+        if step is None:
+            return self.rng.random(len(keys))
+        return np.array([np.random.default_rng([self.seed, zlib.crc32(str(k).encode()), int(step)]).random() for k in keys])
+
     @torch.no_grad()
-    def decide(self, keys: Sequence[Hashable], maps: np.ndarray, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Actions (int, (n,)) and probabilities ((n, 5)) for agents ``keys`` given their observations."""
+    def decide(self, keys: Sequence[Hashable], maps: np.ndarray, vectors: np.ndarray, step: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Actions (int, (n,)) and probabilities ((n, 5)) for agents ``keys`` given their observations.
+
+        Each agent's LSTM state is carried from its previous call.  ``step``
+        makes sampled decisions reproducible per agent (see :meth:`_draws`).
+        """
         n = len(keys)
         if n == 0:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 5), dtype=np.float32)
@@ -77,7 +90,7 @@ class PolicyRunner:
             actions = probs.argmax(axis=1)
         else:
             cum = probs.cumsum(axis=1)
-            draws = self.rng.random((n, 1)) * cum[:, -1:]
+            draws = self._draws(keys, step)[:, None] * cum[:, -1:]
             actions = (draws > cum).sum(axis=1).clip(0, probs.shape[1] - 1)
         return actions.astype(np.int64), probs
 
@@ -110,7 +123,7 @@ def run_episode(
     steps = 0
     while not solved and steps < max_steps:
         maps, vectors = builder.build(world.positions, world.goals)
-        actions, _ = runner.decide(keys, maps, vectors)
+        actions, _ = runner.decide(keys, maps, vectors, step=steps)
         result = world.step(actions)
         steps += 1
         for i, p in enumerate(world.positions):

@@ -32,6 +32,8 @@ class TrainConfig:
     """Peak of the triangular obstacle-density distribution on [0, 0.5]."""
     imitation_probability: float = 0.5
     """Probability that a round is an imitation (expert demonstration) round."""
+    imitation_batch: int = 0
+    """Demonstrations per imitation round (0 = num_envs, as the paper; more uses the CPU better)."""
     imitation_warmup_rounds: int = 0
     """Rounds at the start that are all imitation (0 = the paper: mixed from the first episode)."""
     expert_epsilon: float = 2.0

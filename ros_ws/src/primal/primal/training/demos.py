@@ -124,10 +124,13 @@ class DemoStream:
         for p in self.procs:
             p.start()
 
-    def get_nowait(self) -> Demo | None:
+    def get(self, timeout: float = 0.0) -> Demo | None:
+        """The next fresh demonstration, waiting up to ``timeout`` seconds; None if none came."""
+        import queue
+
         try:
-            grid, paths = self.queue.get_nowait()
-        except Exception:
+            grid, paths = self.queue.get(timeout=timeout) if timeout > 0 else self.queue.get_nowait()
+        except queue.Empty:
             return None
         return Demo(grid, paths)
 

@@ -152,7 +152,7 @@ class Trainer:
         self.optimizer.step()
 
     def _imitation_update(self, seg: Segment, state) -> tuple[dict, tuple]:
-        logits, _, _, new_state = self.net.forward_sequence(seg.maps, seg.vectors, state)
+        logits, _, _, new_state = self.net.forward_sequence(seg.maps, seg.vectors, state, seg.mask)
         ce = F.cross_entropy(logits.flatten(0, 1), seg.actions.flatten(), reduction="none").view_as(seg.mask)
         loss_bc = masked_mean(ce, seg.mask)
         loss = loss_bc
@@ -165,7 +165,7 @@ class Trainer:
 
     def _rl_update(self, seg: Segment, state) -> dict:
         c = self.cfg
-        logits, values, block_logits, _ = self.net.forward_sequence(seg.maps, seg.vectors, state)
+        logits, values, block_logits, _ = self.net.forward_sequence(seg.maps, seg.vectors, state, seg.mask)
         logp_all = F.log_softmax(logits, dim=-1)
         logp = logp_all.gather(-1, seg.actions.unsqueeze(-1)).squeeze(-1)
         advantage = (seg.returns - values).detach()
@@ -183,14 +183,16 @@ class Trainer:
         return {k: v.item() for k, v in parts.items()}
 
     # ----------------------------------------------------------------- rounds
-    def _next_demos(self) -> list[Demo]:
+    def _next_demos(self, wait: float) -> list[Demo]:
+        """Fresh demonstrations first (waiting up to ``wait`` s for each), then the stored pool."""
+        want = self.cfg.imitation_batch or self.cfg.num_envs
         demos: list[Demo] = []
-        while len(demos) < self.cfg.num_envs and self.stream is not None:
-            d = self.stream.get_nowait()
+        while len(demos) < want and self.stream is not None:
+            d = self.stream.get(timeout=wait)
             if d is None:
                 break
             demos.append(d)
-        while len(demos) < self.cfg.num_envs and self.demo_pool:
+        while len(demos) < want and self.demo_pool:
             # Least-used first so a fixed pool is cycled through evenly.
             k = int(np.argmin(self.demo_uses + self.rng.random(len(self.demo_uses))))
             self.demo_uses[k] += 1
@@ -363,10 +365,11 @@ class Trainer:
                 t0 = time.perf_counter()
                 self.net.train()
                 row = None
-                p_imitation = 1.0 if self.round < cfg.imitation_warmup_rounds else cfg.imitation_probability
-                if self.rng.random() < p_imitation:
-                    demos = self._next_demos()
-                    if len(demos) == cfg.num_envs:
+                warmup = self.round < cfg.imitation_warmup_rounds
+                if warmup or self.rng.random() < cfg.imitation_probability:
+                    # In the warm-up an RL round would be wasted: wait for the expert instead.
+                    demos = self._next_demos(wait=60.0 if warmup else 0.0)
+                    if len(demos) == (cfg.imitation_batch or cfg.num_envs):
                         row = self.imitation_round(demos)
                 if row is None:
                     row = self.rl_round()

@@ -1,0 +1,122 @@
+"""Deciding fleet moves with the policy, ROS-free: fleet state of step k in, moves for step k + 1 out.
+
+Both planner nodes (one robot per process, or many robots batched in one
+process) run this same class, so they decide identically: each robot's
+observation is built from the map and every robot's cell and goal (others
+are seen only through the field of view), and :meth:`PolicyRunner.decide`
+keeps each robot's LSTM state by id and draws sampled actions per
+(robot, step).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..grid import Cell
+from ..observation import ObservationBuilder
+from .rollout import PolicyRunner
+
+
+@dataclass(frozen=True)
+class RobotView:
+    """One robot as a fleet state reports it."""
+
+    robot_id: str
+    cell: Cell
+    goal: Cell
+
+
+@dataclass(frozen=True)
+class Decision:
+    robot_id: str
+    step: int  # the fleet step the move is for
+    action: int
+    probabilities: np.ndarray  # float32 (5,)
+
+
+class FleetDecider:
+    """The policy deciding for a set of robots, one fleet step at a time.
+
+    A robot's LSTM state is reset when its goal changes, when it leaves the
+    fleet state (it starts afresh if it comes back) and when the step count
+    goes backwards (a restarted sim).  A step is decided at most once.
+    """
+
+    def __init__(self, runner: PolicyRunner, distance_cap: float | None = None):
+        self.runner = runner
+        self.distance_cap = runner.distance_cap if distance_cap is None else distance_cap
+        self.grid: np.ndarray | None = None
+        self.builder: ObservationBuilder | None = None
+        self.last_step: int | None = None
+        self._goals: dict[str, Cell] = {}  # robots with LSTM state, and the goal it was built for
+
+    @property
+    def has_map(self) -> bool:
+        return self.grid is not None
+
+    def set_map(self, grid: np.ndarray) -> bool:
+        """Use ``grid`` from now on; returns False when it is the map already in use."""
+        grid = np.asarray(grid, dtype=bool)
+        if self.grid is not None and self.grid.shape == grid.shape and np.array_equal(self.grid, grid):
+            return False
+        self.grid = grid
+        self.builder = ObservationBuilder(grid, fov=self.runner.net.config.fov, distance_cap=self.distance_cap)
+        # Memories of another map mean nothing on this one.
+        self.runner.reset(list(self._goals))
+        self._goals.clear()
+        return True
+
+    def decide(self, step: int, robots: Sequence[RobotView],
+               controlled: Collection[str] | None = None) -> tuple[list[Decision], list[str]]:
+        """Moves for step ``step + 1`` of the ``controlled`` robots (all by default) present in the state
+        of ``step``; and one warning line per robot entry left out as malformed.
+
+        Returns no decisions for a step already decided.
+        """
+        if self.builder is None:
+            raise RuntimeError("FleetDecider.decide before set_map")
+        warnings: list[str] = []
+        if self.last_step is not None:
+            if step == self.last_step:
+                return [], warnings
+            if step < self.last_step:
+                warnings.append(f"fleet step went back from {self.last_step} to {step}: a new episode, memories reset")
+                self.runner.reset(list(self._goals))
+                self._goals.clear()
+        self.last_step = step
+
+        h, w = self.grid.shape
+        ids, cells, goals = [], [], []
+        seen: set[str] = set()
+        for r in robots:
+            where = f"robot {r.robot_id!r}"
+            if r.robot_id in seen:
+                warnings.append(f"{where}: listed twice in the fleet state; the second entry left out")
+                continue
+            bad = [f"{name} {c} is outside the {w}x{h} map" for name, c in (("cell", r.cell), ("goal", r.goal))
+                   if not (0 <= c[0] < w and 0 <= c[1] < h)]
+            if bad:
+                warnings.append(f"{where}: {'; '.join(bad)}; left out")
+                continue
+            seen.add(r.robot_id)
+            ids.append(r.robot_id)
+            cells.append(r.cell)
+            goals.append(r.goal)
+
+        mine = [i for i, rid in enumerate(ids) if controlled is None or rid in controlled]
+        keys = [ids[i] for i in mine]
+        gone = [rid for rid in self._goals if rid not in set(keys)]
+        changed = [rid for i, rid in zip(mine, keys) if rid in self._goals and self._goals[rid] != goals[i]]
+        self.runner.reset(gone + changed)
+        for rid in gone:
+            del self._goals[rid]
+        if not keys:
+            return [], warnings
+        for i, rid in zip(mine, keys):
+            self._goals[rid] = goals[i]
+        maps, vectors = self.builder.build(np.array(cells).reshape(-1, 2), np.array(goals).reshape(-1, 2), agents=mine)
+        actions, probs = self.runner.decide(keys, maps, vectors, step=step)
+        return [Decision(rid, step + 1, int(a), p) for rid, a, p in zip(keys, actions, probs)], warnings

@@ -1,0 +1,34 @@
+"""``primal train``: run or resume a training run from a config file."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", required=True, help="training config (YAML); see configs/")
+    p.add_argument("--run-dir", required=True, help="folder for checkpoints, curves and the model; an existing run resumes")
+    p.add_argument("--rounds", type=int, help="run this many more rounds (default: up to the config's 'rounds')")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (for logs)")
+    p.add_argument("--eval-only", action="store_true", help="evaluate the run's current weights on the fixed cells and exit")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import InputError
+    from .config import TrainConfig
+    from .trainer import Trainer
+
+    cfg = TrainConfig.load(args.config)
+    saved = Path(args.run_dir) / "config.yaml"
+    if saved.exists() and TrainConfig.load(saved).fingerprint() != cfg.fingerprint():
+        # Resuming under another config would mix two experiments in one curve.
+        raise InputError(args.config, f"differs from the config {saved} was started with; use a new --run-dir")
+    trainer = Trainer(cfg, args.run_dir)
+    if args.eval_only:
+        for row in trainer.evaluate():
+            print(f"{row['mode']:>7} {row['cell']:>12}: success {100 * row['success']:.0f}%  mean steps {row['mean_steps']:.1f}")
+        return 0
+    trainer.run(args.rounds, progress=not args.no_progress)
+    print(f"trained to round {trainer.round} ({trainer.episodes} episodes, {trainer.wall_s / 3600:.2f} h); model: {Path(args.run_dir) / 'model.safetensors'}")
+    return 0

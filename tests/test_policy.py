@@ -1,0 +1,124 @@
+"""The PRIMAL network, model files (safe loading, clear errors) and the policy runner."""
+
+import pickle
+
+import numpy as np
+import pytest
+import torch
+
+from primal.errors import InputError
+from primal.instances import random_instance
+from primal.policy.model_io import load_model, save_model
+from primal.policy.network import NetConfig, PrimalNet, count_parameters
+from primal.policy.rollout import PolicyRunner, paper_step_cap, run_episode
+
+SMALL = NetConfig(conv1=8, conv2=16, hidden=32, lstm=16)
+
+
+def test_paper_network_size_and_shapes():
+    assert count_parameters(PrimalNet()) == 4_917_931  # the paper's widths
+    assert count_parameters(PrimalNet(NetConfig(conv1=32, conv2=64, hidden=128, lstm=128))) == 307_915
+    net = PrimalNet(SMALL)
+    logits, value, blocking, (h, c) = net(torch.zeros(3, 4, 10, 10), torch.zeros(3, 3), net.initial_state(3))
+    assert logits.shape == (3, 5) and value.shape == (3,) and blocking.shape == (3,) and h.shape == (3, 16)
+
+
+def test_sequence_unroll_equals_step_by_step():
+    torch.manual_seed(0)
+    net = PrimalNet(SMALL)
+    maps, vecs = torch.rand(6, 2, 4, 10, 10), torch.rand(6, 2, 3)
+    seq_logits, _, _, _ = net.forward_sequence(maps, vecs, net.initial_state(2))
+    state = net.initial_state(2)
+    for t in range(6):
+        logits, _, _, state = net(maps[t], vecs[t], state)
+        torch.testing.assert_close(logits, seq_logits[t])
+
+
+def test_save_load_round_trip(tmp_path):
+    torch.manual_seed(1)
+    net = PrimalNet(SMALL)
+    save_model(tmp_path / "m.safetensors", net, {"observation": {"distance_cap": 75.0}})
+    loaded, meta = load_model(tmp_path / "m.safetensors")
+    assert loaded.config == SMALL and meta["observation"]["distance_cap"] == 75.0
+    x = (torch.rand(2, 4, 10, 10), torch.rand(2, 3))
+    torch.testing.assert_close(net(*x, net.initial_state(2))[0], loaded(*x, loaded.initial_state(2))[0])
+
+
+def test_model_file_errors(tmp_path):
+    with pytest.raises(InputError, match="model file not found"):
+        load_model(tmp_path / "missing.safetensors")
+    good = tmp_path / "m.safetensors"
+    save_model(good, PrimalNet(SMALL))
+    data = good.read_bytes()
+    (tmp_path / "cut.safetensors").write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputError, match="cut.safetensors"):
+        load_model(tmp_path / "cut.safetensors")
+    # Weights of one width under the config of another.
+    other = PrimalNet(NetConfig(conv1=8, conv2=16, hidden=64, lstm=16))
+    save_model(tmp_path / "wrong.safetensors", other)
+    raw = (tmp_path / "wrong.safetensors").read_bytes()
+    patched = raw.replace(b'\\"hidden\\": 64', b'\\"hidden\\": 32')
+    assert patched != raw
+    (tmp_path / "wrong.safetensors").write_bytes(patched)
+    with pytest.raises(InputError, match=r"has shape .* config needs"):
+        load_model(tmp_path / "wrong.safetensors")
+
+
+class _Boom:
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch {MARKER}",))
+
+
+MARKER = None
+
+
+def test_pickle_is_never_executed(tmp_path):
+    global MARKER
+    MARKER = tmp_path / "pwned"
+    evil = tmp_path / "evil.safetensors"
+    evil.write_bytes(pickle.dumps(_Boom()))
+    with pytest.raises(InputError, match="not a readable safetensors model"):
+        load_model(evil)
+    torch.save({"x": _Boom()}, tmp_path / "evil.pt")
+    with pytest.raises(InputError):
+        load_model(tmp_path / "evil.pt")
+    assert not MARKER.exists()
+
+
+def test_runner_keeps_state_per_robot_and_sampling_is_per_robot_step():
+    torch.manual_seed(2)
+    net = PrimalNet(SMALL)
+    rng = np.random.default_rng(0)
+    maps = rng.random((2, 4, 10, 10)).astype(np.float32)
+    vecs = rng.random((2, 3)).astype(np.float32)
+    both = PolicyRunner(net, mode="sample", seed=7)
+    one_a, one_b = PolicyRunner(net, mode="sample", seed=7), PolicyRunner(net, mode="sample", seed=7)
+    for step in range(5):
+        acts, probs = both.decide(["a", "b"], maps, vecs, step=step)
+        a, pa = one_a.decide(["a"], maps[:1], vecs[:1], step=step)
+        b, pb = one_b.decide(["b"], maps[1:], vecs[1:], step=step)
+        assert acts.tolist() == [a[0], b[0]]
+        np.testing.assert_allclose(probs, np.concatenate([pa, pb]), rtol=1e-5, atol=1e-6)
+    # The recurrent state moves the decision: a fresh runner gives other probabilities at step 5.
+    _, later = both.decide(["a"], maps[:1], vecs[:1])
+    _, fresh = PolicyRunner(net).decide(["a"], maps[:1], vecs[:1])
+    assert not np.allclose(later, fresh)
+
+
+def test_episode_paths_follow_the_rules():
+    inst = random_instance(np.random.default_rng(3), 10, 0.2, 4)
+    runner = PolicyRunner(PrimalNet(SMALL), mode="sample", seed=0)
+    res = run_episode(runner, inst.grid, inst.starts, inst.goals, max_steps=30, seed=1)
+    assert res.steps <= 30 and all(len(p) == res.steps + 1 for p in res.paths)
+    for t in range(1, res.steps + 1):
+        cells = [p[t] for p in res.paths]
+        assert len(set(cells)) == len(cells)
+        for p in res.paths:
+            assert abs(p[t][0] - p[t - 1][0]) + abs(p[t][1] - p[t - 1][1]) <= 1
+            assert not inst.grid[p[t][1], p[t][0]]
+
+
+def test_paper_step_caps():
+    assert [paper_step_cap(s) for s in (10, 40, 80, 160)] == [256, 256, 384, 512]

@@ -1,0 +1,86 @@
+"""`primal train` end to end on a tiny network: imitation and RL rounds, checkpoints, resume, curves."""
+
+import csv
+import subprocess
+import sys
+
+import numpy as np
+import yaml
+
+from primal.instances import TrainingDistribution
+from primal.policy.model_io import load_model
+from primal.training.demos import expert_demo, load_shard, save_shard
+
+
+def make_shard(path, count=6):
+    rng = np.random.default_rng(0)
+    dist = TrainingDistribution(sizes=(10,), size_weights=(1.0,), num_agents=4)
+    demos = []
+    while len(demos) < count:
+        d = expert_demo(rng, dist, epsilon=2.0, time_limit=2.0, max_steps=64)
+        if d is not None:
+            demos.append(d)
+    save_shard(path, demos)
+    return demos
+
+
+def test_demo_shards_round_trip(tmp_path):
+    demos = make_shard(tmp_path / "d.npz", count=3)
+    back = load_shard(tmp_path / "d.npz")
+    for a, b in zip(demos, back):
+        np.testing.assert_array_equal(a.grid, b.grid)
+        np.testing.assert_array_equal(a.paths, b.paths)
+        # The expert's actions replay its path exactly.
+        from primal.grid import DELTAS
+
+        np.testing.assert_array_equal(a.paths[:-1] + DELTAS[a.actions()], a.paths[1:])
+
+
+def run_train(config, run_dir, *extra):
+    return subprocess.run(
+        [sys.executable, "-m", "primal.cli", "train", "--config", str(config), "--run-dir", str(run_dir), "--no-progress", *extra],
+        capture_output=True, text=True, timeout=300,
+    )
+
+
+def test_train_resume_and_curves(tmp_path):
+    (tmp_path / "demos").mkdir()
+    make_shard(tmp_path / "demos" / "d.npz")
+    cfg = {
+        "seed": 3,
+        "net": {"conv1": 8, "conv2": 8, "goal_features": 4, "hidden": 16, "lstm": 8},
+        "sizes": [10], "size_weights": [1.0], "num_agents": 4, "num_envs": 2,
+        "episode_length": 16, "update_every": 8,
+        "imitation_probability": 0.5, "imitation_warmup_rounds": 1, "imitation_batch": 3,
+        "demo_dirs": [str(tmp_path / "demos")], "demo_workers": 0,
+        "rounds": 4, "checkpoint_every": 2, "eval_every": 4, "eval_instances": 1,
+        "learning_rate": 1e-3,
+    }
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    run = tmp_path / "run"
+    r = run_train(tmp_path / "c.yaml", run, "--rounds", "2")
+    assert r.returncode == 0, r.stderr
+    assert (run / "checkpoint.pt").exists() and (run / "curves.png").exists()
+    r = run_train(tmp_path / "c.yaml", run)
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.DictReader(open(run / "curves.csv")))
+    assert [int(x["round"]) for x in rows] == [1, 2, 3, 4]  # resumed, not restarted
+    assert rows[0]["kind"] == "il" and float(rows[0]["loss_bc"]) > 0
+    assert {x["kind"] for x in rows} <= {"il", "rl"}
+    assert any(x["kind"] == "rl" and x["loss_value"] for x in rows) or all(x["kind"] == "il" for x in rows)
+    evals = list(csv.DictReader(open(run / "eval.csv")))
+    assert {e["mode"] for e in evals} == {"greedy", "sample"}
+    net, meta = load_model(run / "model.safetensors")
+    assert net.config.hidden == 16 and meta["training"]["round"] == 4
+    # A changed config must not silently continue the old run.
+    cfg["learning_rate"] = 5e-4
+    (tmp_path / "c2.yaml").write_text(yaml.safe_dump(cfg))
+    r = run_train(tmp_path / "c2.yaml", run)
+    assert r.returncode != 0 and "differs from the config" in r.stderr
+
+
+def test_bad_config_is_one_line(tmp_path):
+    (tmp_path / "bad.yaml").write_text("rounds: 3\nlearning_rat: 0.1\n")
+    r = run_train(tmp_path / "bad.yaml", tmp_path / "run")
+    assert r.returncode != 0
+    assert "unknown fields ['learning_rat']" in r.stderr and len(r.stderr.strip().splitlines()) == 1
