@@ -11,7 +11,8 @@ sizes: [10, 40, 70]
 size_weights: [2.0, 1.0, 1.0]
 density_mode: 0.33
 imitation_probability: 0.5
-imitation_warmup_rounds: 300
+imitation_batch: 16
+imitation_warmup_rounds: 1500
 expert_epsilon: 2.0
 expert_time_limit: 2.0
 episode_length: 256
