@@ -1,0 +1,42 @@
+#!/usr/bin/env python3
+"""Copy a training run's current weights into models/ as the shipped model.
+
+    python scripts/ship_model.py RUN_DIR [--decision-mode sample] [--name primal]
+
+Writes models/<name>.safetensors (weights + network/observation config + the
+decision mode the planners should use by default + where it came from),
+models/<name>.config.yaml (the full training config) and
+models/<name>.curves.png (the run's training curves).  The model card
+(models/MODEL_CARD.md) is written by hand from `primal eval` output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+
+from primal.policy.model_io import load_model, save_model
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run_dir", type=Path)
+    ap.add_argument("--decision-mode", choices=("greedy", "sample"), default="greedy")
+    ap.add_argument("--name", default="primal")
+    args = ap.parse_args()
+    net, meta = load_model(args.run_dir / "model.safetensors")
+    meta["decision_mode"] = args.decision_mode
+    out = ROOT / "models"
+    out.mkdir(exist_ok=True)
+    save_model(out / f"{args.name}.safetensors", net, {k: v for k, v in meta.items() if k != "net"})
+    shutil.copy(args.run_dir / "config.yaml", out / f"{args.name}.config.yaml")
+    if (args.run_dir / "curves.png").exists():
+        shutil.copy(args.run_dir / "curves.png", out / f"{args.name}.curves.png")
+    print(f"shipped {args.run_dir} (round {meta['training']['round']}, {meta['training']['episodes']} episodes) as {out / args.name}.safetensors, decision mode {args.decision_mode}")
+
+
+if __name__ == "__main__":
+    main()
