@@ -53,7 +53,7 @@ def test_train_resume_and_curves(tmp_path):
         "episode_length": 16, "update_every": 8,
         "imitation_probability": 0.5, "imitation_warmup_rounds": 1, "imitation_batch": 3,
         "demo_dirs": [str(tmp_path / "demos")], "demo_workers": 0,
-        "rounds": 4, "checkpoint_every": 2, "eval_every": 4, "eval_instances": 1,
+        "rounds": 4, "checkpoint_every": 2, "eval_every": 4, "eval_instances": 1, "eval_cells": [[10, 0.2, 2]],
         "learning_rate": 1e-3,
     }
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))

@@ -190,11 +190,12 @@ def print_table(doc: dict) -> None:
     for c in cells:
         size, density, agents = c.split("/")
         paper = paper_results.PRIMAL_SUCCESS.get((int(size), float(density)), {}).get(int(agents))
+        pct = lambda v: "" if v is None else f"{100 * v:.0f}%"  # noqa: E731
         line = f"{c:<28}"
         for p in planners:
             r = by.get((c, p))
-            line += f"{'' if r is None else f'{100 * r['success']:.0f}%':>16}"
-        line += f"{'' if paper is None else f'{100 * paper:.0f}%':>14}"
+            line += f"{pct(None if r is None else r['success']):>16}"
+        line += f"{pct(paper):>14}"
         print(line)
 
 

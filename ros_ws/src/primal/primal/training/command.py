@@ -16,14 +16,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import InputError
-    from .config import TrainConfig
+    from .config import RESUMABLE_CHANGES, TrainConfig
     from .trainer import Trainer
 
     cfg = TrainConfig.load(args.config)
     saved = Path(args.run_dir) / "config.yaml"
     if saved.exists() and TrainConfig.load(saved).fingerprint() != cfg.fingerprint():
-        # Resuming under another config would mix two experiments in one curve.
-        raise InputError(args.config, f"differs from the config {saved} was started with; use a new --run-dir")
+        # Resuming under another experiment would mix two experiments in one curve.
+        old, new = TrainConfig.load(saved).to_dict(), cfg.to_dict()
+        fields = sorted(k for k in new if k not in RESUMABLE_CHANGES and old.get(k) != new[k])
+        raise InputError(args.config, f"differs from the config {saved} was started with in {fields}; use a new --run-dir")
     trainer = Trainer(cfg, args.run_dir)
     if args.eval_only:
         for row in trainer.evaluate():

@@ -34,6 +34,10 @@ class TrainConfig:
     """Probability that a round is an imitation (expert demonstration) round."""
     imitation_batch: int = 0
     """Demonstrations per imitation round (0 = num_envs, as the paper; more uses the CPU better)."""
+    imitation_chunk: int = 0
+    """Steps per gradient update in imitation rounds (0 = update_every); shorter = more updates per demonstration."""
+    imitation_rest_steps: int = -1
+    """Steps an agent resting on its goal for good still counts in the imitation loss (-1 = all, as the paper)."""
     imitation_warmup_rounds: int = 0
     """Rounds at the start that are all imitation (0 = the paper: mixed from the first episode)."""
     expert_epsilon: float = 2.0
@@ -66,8 +70,14 @@ class TrainConfig:
     """Rounds between quick success evaluations on fixed instances (0 = never)."""
     eval_instances: int = 20
     """Instances per evaluation cell."""
+    eval_cells: list[list[float]] = field(default_factory=lambda: [[10, 0.3, 4], [10, 0.3, 8], [20, 0.3, 8], [40, 0.1, 32]])
+    """Evaluation cells [side, density, agents]: a small subset of the paper's study."""
     demo_dirs: list[str] = field(default_factory=list)
     """Folders of pre-generated demonstration shards to draw imitation rounds from."""
+    dagger_probability: float = 0.0
+    """Share of fresh demonstrations that start where the current policy, acting alone for a while, left the agents."""
+    dagger_max_prefix: int = 64
+    """Most steps the policy acts before the expert takes over in such a demonstration."""
     demo_workers: int = 1
     """Background processes generating fresh demonstrations (0 = use demo_dirs only)."""
     torch_threads: int = 1
@@ -125,4 +135,13 @@ class TrainConfig:
             yaml.safe_dump(self.to_dict(), f, sort_keys=False)
 
     def fingerprint(self) -> str:
-        return json.dumps(self.to_dict(), sort_keys=True)
+        """The settings that define the experiment; a run resumes only under the same fingerprint."""
+        return json.dumps({k: v for k, v in self.to_dict().items() if k not in RESUMABLE_CHANGES}, sort_keys=True)
+
+
+# Fields a resumed run may change (recorded in config-history.yaml): schedule and
+# bookkeeping, plus the data-collection knobs that a curriculum adjusts.
+RESUMABLE_CHANGES = frozenset({
+    "rounds", "checkpoint_every", "eval_every", "eval_instances", "eval_cells", "demo_workers", "torch_threads",
+    "demo_dirs", "dagger_probability", "dagger_max_prefix", "imitation_probability", "imitation_warmup_rounds",
+})

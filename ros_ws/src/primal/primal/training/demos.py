@@ -40,12 +40,32 @@ class Demo:
         return lut[delta[..., 0] + 1, delta[..., 1] + 1]
 
 
-def expert_demo(rng: np.random.Generator, dist: TrainingDistribution, epsilon: float, time_limit: float, max_steps: int) -> Demo | None:
-    """One demonstration on a fresh world, or None when the expert gave up (timeout, no solution, too long)."""
+def expert_demo(
+    rng: np.random.Generator,
+    dist: TrainingDistribution,
+    epsilon: float,
+    time_limit: float,
+    max_steps: int,
+    prefix_policy=None,
+    prefix_steps: int = 0,
+) -> Demo | None:
+    """One demonstration on a fresh world, or None when the expert gave up (timeout, no solution, too long).
+
+    With ``prefix_policy`` (a :class:`~primal.policy.rollout.PolicyRunner`),
+    the policy first acts alone for ``prefix_steps`` steps and the expert
+    plans from where it left the agents (DAgger-style: the expert is shown
+    the states the policy itself gets into, not only its own).
+    """
     from ..planners import odrm
 
     inst = dist.sample(rng)
-    result = odrm.plan(inst.grid, inst.starts, inst.goals, epsilon=epsilon, time_limit=time_limit)
+    starts = inst.starts
+    if prefix_policy is not None and prefix_steps > 0:
+        from ..policy.rollout import run_episode
+
+        run = run_episode(prefix_policy, inst.grid, inst.starts, inst.goals, prefix_steps, seed=int(rng.integers(1 << 31)))
+        starts = [p[-1] for p in run.paths]
+    result = odrm.plan(inst.grid, starts, inst.goals, epsilon=epsilon, time_limit=time_limit)
     if not result.solved:
         return None
     paths = np.array(pad_paths(result.paths), dtype=np.int64).transpose(1, 0, 2)
@@ -90,15 +110,37 @@ def load_demo_dirs(dirs: list[str]) -> list[Demo]:
     return demos
 
 
-def _worker(queue, out_dir: str | None, seed: int, dist: TrainingDistribution, epsilon: float, time_limit: float, max_steps: int, shard_size: int):
+def _latest_policy(path: str | None, loaded: tuple):
+    """(mtime, runner) for the model file at ``path``, reloaded when the file changed."""
+    if path is None or not os.path.exists(path):
+        return loaded
+    mtime = os.path.getmtime(path)
+    if loaded and loaded[0] == mtime:
+        return loaded
+    from ..policy.rollout import PolicyRunner
+
+    try:
+        return (mtime, PolicyRunner.from_file(path, mode="sample", seed=int(mtime)))
+    except ValueError:  # a file being replaced right now: keep the previous policy
+        return loaded
+
+
+def _worker(queue, out_dir: str | None, seed: int, dist: TrainingDistribution, epsilon: float, time_limit: float, max_steps: int, shard_size: int, dagger: tuple):
     import torch
 
     torch.set_num_threads(1)
     rng = np.random.default_rng(seed)
+    policy_path, dagger_probability, dagger_max_prefix = dagger
+    loaded: tuple = ()
     pending: list[Demo] = []
     shard_index = 0
     while True:
-        demo = expert_demo(rng, dist, epsilon, time_limit, max_steps)
+        prefix_policy, prefix = None, 0
+        if dagger_probability > 0 and rng.random() < dagger_probability:
+            loaded = _latest_policy(policy_path, loaded)
+            if loaded:
+                prefix_policy, prefix = loaded[1], int(rng.integers(1, dagger_max_prefix + 1))
+        demo = expert_demo(rng, dist, epsilon, time_limit, max_steps, prefix_policy, prefix)
         if demo is None:
             continue
         queue.put((demo.grid, demo.paths))
@@ -112,13 +154,24 @@ def _worker(queue, out_dir: str | None, seed: int, dist: TrainingDistribution, e
 class DemoStream:
     """Background processes generating fresh demonstrations, optionally saving them as shards."""
 
-    def __init__(self, workers: int, seed: int, dist: TrainingDistribution, epsilon: float, time_limit: float, max_steps: int, out_dir: str | None = None, shard_size: int = 200):
+    def __init__(
+        self,
+        workers: int,
+        seed: int,
+        dist: TrainingDistribution,
+        epsilon: float,
+        time_limit: float,
+        max_steps: int,
+        out_dir: str | None = None,
+        shard_size: int = 200,
+        dagger: tuple = (None, 0.0, 0),
+    ):
         ctx = mp.get_context("spawn")
         self.queue = ctx.Queue(maxsize=256)
         if out_dir is not None:
             Path(out_dir).mkdir(parents=True, exist_ok=True)
         self.procs = [
-            ctx.Process(target=_worker, args=(self.queue, out_dir, seed * 1000 + k, dist, epsilon, time_limit, max_steps, shard_size), daemon=True)
+            ctx.Process(target=_worker, args=(self.queue, out_dir, seed * 1000 + k, dist, epsilon, time_limit, max_steps, shard_size, dagger), daemon=True)
             for k in range(workers)
         ]
         for p in self.procs:

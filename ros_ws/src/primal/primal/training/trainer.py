@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+import yaml
 
 from ..blocking import BlockingJudge
 from ..grid import NUM_ACTIONS
@@ -44,8 +45,6 @@ CURVE_FIELDS = [
     "round", "episodes", "wall_s", "kind", "episode_length", "success", "on_goal_fraction",
     "loss_value", "loss_policy", "entropy", "loss_valid", "loss_blocking", "loss_bc", "bc_accuracy", "lr",
 ]
-# Fixed evaluation cells (side, density, agents), a small subset of the paper's study.
-EVAL_CELLS = [(10, 0.3, 4), (10, 0.3, 8), (20, 0.3, 8), (40, 0.1, 32)]
 EVAL_FIELDS = ["round", "episodes", "wall_s", "mode", "cell", "success", "mean_steps"]
 
 
@@ -99,12 +98,22 @@ class Trainer:
         if not self.checkpoint_path.exists():
             self.cfg.dump(self.run_dir / "config.yaml")
             return
+        saved = TrainConfig.load(self.run_dir / "config.yaml")
+        if saved.to_dict() != self.cfg.to_dict():
+            # Keep what the run was trained under, round by round.
+            changes = {k: v for k, v in self.cfg.to_dict().items() if saved.to_dict().get(k) != v}
+            with open(self.run_dir / "config-history.yaml", "a") as f:
+                yaml.safe_dump([{"from_round": self.round_in_checkpoint(), "changes": changes}], f, sort_keys=False)
+            self.cfg.dump(self.run_dir / "config.yaml")
         ck = torch.load(self.checkpoint_path, weights_only=True)
         self.net.load_state_dict(ck["net"])
         self.optimizer.load_state_dict(ck["optimizer"])
         self.round, self.episodes, self.wall_s = int(ck["round"]), int(ck["episodes"]), float(ck["wall_s"])
         self.rng.bit_generator.state = ck["numpy_rng"]
         torch.set_rng_state(ck["torch_rng"])
+
+    def round_in_checkpoint(self) -> int:
+        return int(torch.load(self.checkpoint_path, weights_only=True)["round"])
 
     def save_checkpoint(self) -> None:
         ck = {
@@ -220,11 +229,21 @@ class Trainer:
                 vectors[t, col : col + n] = v
             actions[:t_len, col : col + n] = acts
             mask[:t_len, col : col + n] = 1.0
+            if cfg.imitation_rest_steps >= 0:
+                # Once an agent rests on its goal for good, its STAY labels teach little and
+                # (padded to the team's makespan) would dominate the data.
+                away = np.any(d.paths[:-1] != d.goals[None], axis=2)  # (t_len, n)
+                last_away = np.where(away.any(0), t_len - 1 - np.argmax(away[::-1], axis=0), -1)
+                rest_from = last_away + 1 + cfg.imitation_rest_steps
+                mask[:t_len, col : col + n] *= np.arange(t_len)[:, None] < rest_from[None, :]
             col += n
         state = self.net.initial_state(b)
         stats: dict[str, list[float]] = {}
-        for s in range(0, t_max, cfg.update_every):
-            e = min(s + cfg.update_every, t_max)
+        chunk = cfg.imitation_chunk or cfg.update_every
+        for s in range(0, t_max, chunk):
+            e = min(s + chunk, t_max)
+            if not mask[s:e].any():
+                break
             seg = Segment(torch.from_numpy(maps[s:e]), torch.from_numpy(vectors[s:e]), torch.from_numpy(actions[s:e]), torch.from_numpy(mask[s:e]))
             out, state = self._imitation_update(seg, state)
             for k, v in out.items():
@@ -333,7 +352,8 @@ class Trainer:
         runner = PolicyRunner(self.net, self.model_metadata())
         for mode in ("greedy", "sample"):
             runner.mode = mode
-            for size, density, agents in EVAL_CELLS:
+            for size, density, agents in self.cfg.eval_cells:
+                size, agents = int(size), int(agents)
                 rng = np.random.default_rng(12345 + size * 1000 + agents)  # the same instances every time
                 solved, steps = 0, []
                 for _ in range(self.cfg.eval_instances):
@@ -358,6 +378,7 @@ class Trainer:
             self.stream = DemoStream(
                 cfg.demo_workers, cfg.seed + self.round, self.dist, cfg.expert_epsilon, cfg.expert_time_limit,
                 cfg.episode_length, out_dir=str(self.run_dir / "demos"),
+                dagger=(str(self.run_dir / "model.safetensors"), cfg.dagger_probability, cfg.dagger_max_prefix),
             )
         bar = tqdm(total=target, initial=self.round, desc="training", unit="round", disable=not progress, dynamic_ncols=True)
         try:

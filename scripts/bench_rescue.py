@@ -1,0 +1,279 @@
+#!/usr/bin/env python3
+"""PRIMAL alone, PRIMAL + LaCAM rescue, LaCAM alone and ODrM* on the same instances: one table.
+
+Cells: the paper's random worlds (SIDE/DENSITY/AGENTS), and POGEMA-style
+maps generated here from seeds: ``random`` (uniform obstacles), ``maze``
+(a recursive-backtracker maze with some walls knocked out) and ``warehouse``
+(blocks of shelves between 1-wide aisles, a free margin around them).
+Starts and goals are placed by :func:`primal.instances.place_agents`, as
+everywhere in the project.  Every planner sees the same instances; solved
+plans are checked with :func:`primal.plans.validate_plan`.
+
+Columns: success rate; mean sum of costs over the instances *every* planner
+of the row's cell solved (the same instances for all; ``n`` says how many);
+mean ratio of the planner's sum of costs to LaCAM's on the instances both
+solved; mean sum of costs over the planner's own solved instances; mean
+policy_step_share over solved instances (primal+rescue; 1 for primal) and
+rescues per instance; median runtime.
+
+    source scripts/env.sh
+    python scripts/bench_rescue.py [--instances 5] [--model PATH] [--time-limit 60]
+        [--rescue-time-limit 10] [--stall-steps 32] [--cells default|quick|SPEC;...]
+        [--planners primal,primal+rescue,lacam,odrm:10] [--json OUT.json]
+
+A cell SPEC is ``SIDE/DENSITY/N[,N...]`` (paper random worlds) or
+``KIND:SIDE/N[,N...]`` with KIND random (density 0.2), maze or warehouse.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from primal.instances import Instance, place_agents, random_instance
+from primal.planners import lacam, odrm
+from primal.plans import sum_of_costs, validate_plan
+from primal.policy.rollout import PolicyRunner, paper_step_cap, run_episode
+from primal.rescue import run_with_rescue
+
+DEFAULT_CELLS = "10/0.3/8,16;20/0.3/16,32;40/0.1/64,128;random:32/32,64;maze:32/16,32;warehouse:48/32,64"
+QUICK_CELLS = "10/0.3/8;20/0.3/16;40/0.1/64;random:32/32;maze:32/16;warehouse:48/32"
+POGEMA_RANDOM_DENSITY = 0.2
+KINDS = ("paper", "random", "maze", "warehouse")
+
+
+# -- map generators ---------------------------------------------------------------
+
+
+def maze_grid(rng: np.random.Generator, side: int, corridor: int = 1, loops: float = 0.15) -> np.ndarray:
+    """A ``side`` x ``side`` maze: corridors ``corridor`` wide between 1-wide walls, carved by a
+    randomized depth-first search (a spanning tree of the room lattice), then a fraction
+    ``loops`` of the remaining inner walls between rooms knocked out so that there are cycles."""
+    pitch = corridor + 1
+    rooms = (side - 1) // pitch
+    grid = np.ones((side, side), dtype=bool)
+
+    def room_slice(r, c):
+        y, x = 1 + r * pitch, 1 + c * pitch
+        return slice(y, y + corridor), slice(x, x + corridor)
+
+    def open_wall(r, c, dr, dc):
+        ys, xs = room_slice(r, c)
+        if dr:  # wall row between (r, c) and (r + dr, c)
+            y = ys.stop if dr > 0 else ys.start - 1
+            grid[y, xs] = False
+        else:
+            x = xs.stop if dc > 0 else xs.start - 1
+            grid[ys, x] = False
+
+    for r in range(rooms):
+        for c in range(rooms):
+            grid[room_slice(r, c)] = False
+    seen = np.zeros((rooms, rooms), dtype=bool)
+    stack = [(int(rng.integers(rooms)), int(rng.integers(rooms)))]
+    seen[stack[0]] = True
+    walls = []
+    while stack:
+        r, c = stack[-1]
+        options = [(dr, dc) for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1))
+                   if 0 <= r + dr < rooms and 0 <= c + dc < rooms and not seen[r + dr, c + dc]]
+        if not options:
+            stack.pop()
+            continue
+        dr, dc = options[int(rng.integers(len(options)))]
+        open_wall(r, c, dr, dc)
+        seen[r + dr, c + dc] = True
+        stack.append((r + dr, c + dc))
+    for r in range(rooms):
+        for c in range(rooms):
+            for dr, dc in ((1, 0), (0, 1)):
+                if r + dr < rooms and c + dc < rooms:
+                    walls.append((r, c, dr, dc))
+    for k in rng.permutation(len(walls))[: int(loops * len(walls))]:
+        open_wall(*walls[k])
+    return grid
+
+
+def warehouse_grid(side: int, shelf: tuple[int, int] = (2, 6), aisle: int = 1, margin: int = 3) -> np.ndarray:
+    """A ``side`` x ``side`` warehouse: shelf blocks (``shelf`` = rows x columns) in a centred
+    lattice separated by ``aisle``-wide aisles, inside a free ``margin`` all round (the
+    stations' area).  The layout is fixed; seeds vary the agents."""
+    grid = np.zeros((side, side), dtype=bool)
+    starts = []
+    for size in shelf:
+        count = (side - 2 * margin + aisle) // (size + aisle)
+        extent = count * (size + aisle) - aisle
+        starts.append([(side - extent) // 2 + k * (size + aisle) for k in range(count)])
+    h, w = shelf
+    for y in starts[0]:
+        for x in starts[1]:
+            grid[y : y + h, x : x + w] = True
+    return grid
+
+
+def map_instance(rng: np.random.Generator, kind: str, side: int, agents: int) -> Instance:
+    for _ in range(100):
+        if kind == "random":
+            grid = rng.random((side, side)) < POGEMA_RANDOM_DENSITY
+        elif kind == "maze":
+            grid = maze_grid(rng, side)
+        else:
+            grid = warehouse_grid(side)
+        placed = place_agents(rng, grid, agents)
+        if placed is not None:
+            return Instance(grid, *placed)
+    raise ValueError(f"could not place {agents} agents on a {kind} map of side {side}")
+
+
+@dataclass(frozen=True)
+class Cell:
+    kind: str  # "paper" or a map kind
+    side: int
+    density: float
+    agents: int
+
+    @property
+    def key(self) -> str:
+        if self.kind == "paper":
+            return f"{self.side}/{self.density:g}/{self.agents}"
+        return f"{self.kind}:{self.side}/{self.agents}"
+
+    def instances(self, count: int, seed: int) -> list[Instance]:
+        rng = np.random.default_rng([seed, self.side, int(self.density * 1000), self.agents, KINDS.index(self.kind)])
+        if self.kind == "paper":
+            return [random_instance(rng, self.side, self.density, self.agents) for _ in range(count)]
+        return [map_instance(rng, self.kind, self.side, self.agents) for _ in range(count)]
+
+
+def parse_cells(spec: str) -> list[Cell]:
+    spec = {"default": DEFAULT_CELLS, "quick": QUICK_CELLS}.get(spec, spec)
+    cells = []
+    for part in filter(None, (p.strip() for p in spec.split(";"))):
+        if ":" in part:
+            kind, rest = part.split(":", 1)
+            if kind not in ("random", "maze", "warehouse"):
+                raise SystemExit(f"--cells: unknown map kind {kind!r}")
+            side, agents = rest.split("/")
+            cells += [Cell(kind, int(side), 0.0, int(n)) for n in agents.split(",")]
+        else:
+            side, density, agents = part.split("/")
+            cells += [Cell("paper", int(side), float(density), int(n)) for n in agents.split(",")]
+    return cells
+
+
+# -- planners ---------------------------------------------------------------------
+
+
+def run_planner(name: str, inst: Instance, k: int, args, runner: PolicyRunner | None) -> dict:
+    cap = paper_step_cap(max(inst.grid.shape))
+    t0 = time.perf_counter()
+    out: dict = {}
+    if name == "primal":
+        res = run_episode(runner, inst.grid, inst.starts, inst.goals, cap, seed=args.seed + k)
+        solved, paths = res.solved, res.paths
+        out["policy_step_share"] = 1.0
+    elif name == "primal+rescue":
+        res = run_with_rescue(runner, inst.grid, inst.starts, inst.goals, cap, seed=args.seed + k,
+                              stall_steps=args.stall_steps, time_limit=args.rescue_time_limit)
+        solved, paths = res.solved, res.paths
+        out.update(policy_step_share=res.policy_step_share, rescues=len(res.rescues),
+                   rescue_runtime_s=sum(r["runtime_s"] for r in res.rescues))
+    elif name == "lacam":
+        res = lacam.plan(inst.grid, inst.starts, inst.goals, time_limit=args.time_limit, seed=args.seed + k)
+        solved, paths = res.solved, res.paths
+        out["reason"] = res.reason
+    elif name.startswith("odrm"):
+        epsilon = float(name.split(":", 1)[1]) if ":" in name else 1.0
+        res = odrm.plan(inst.grid, inst.starts, inst.goals, time_limit=args.time_limit, epsilon=epsilon)
+        solved, paths = res.solved, res.paths
+        out["reason"] = res.reason
+    else:
+        raise SystemExit(f"--planners: unknown planner {name!r}")
+    out["runtime_s"] = time.perf_counter() - t0
+    out["solved"] = bool(solved)
+    if solved:
+        validate_plan(inst.grid, inst.starts, inst.goals, paths)
+        out["sum_of_costs"] = sum_of_costs(paths, inst.goals)
+    return out
+
+
+# -- table ------------------------------------------------------------------------
+
+
+def table(cells: list[Cell], planners: list[str], runs: dict) -> str:
+    head = (f"{'cell':<22}{'planner':<15}{'success':>8}{'SoC common':>12}{'n':>4}{'SoC/lacam':>11}{'SoC own':>10}"
+            f"{'policy share':>14}{'rescues':>9}{'median s':>10}")
+    lines = [head, "-" * len(head)]
+    fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
+    for cell in cells:
+        per = {p: runs[(cell.key, p)] for p in planners}
+        count = len(next(iter(per.values())))
+        common = [k for k in range(count) if all(per[p][k]["solved"] for p in planners)]
+        for p in planners:
+            rs = per[p]
+            solved = [r for r in rs if r["solved"]]
+            soc_common = statistics.fmean(rs[k]["sum_of_costs"] for k in common) if common else None
+            soc_own = statistics.fmean(r["sum_of_costs"] for r in solved) if solved else None
+            ratios = [r["sum_of_costs"] / ref["sum_of_costs"] for r, ref in zip(rs, per.get("lacam", []))
+                      if r["solved"] and ref["solved"] and ref["sum_of_costs"]]
+            shares = [r["policy_step_share"] for r in solved if "policy_step_share" in r]
+            rescues = [r["rescues"] for r in rs if "rescues" in r]
+            lines.append(
+                f"{cell.key:<22}{p:<15}{100 * len(solved) / len(rs):>7.0f}%{fmt(soc_common, '.1f'):>12}{len(common):>4}"
+                f"{fmt(statistics.fmean(ratios) if ratios else None, '.2f'):>11}{fmt(soc_own, '.1f'):>10}"
+                f"{fmt(statistics.fmean(shares) if shares else None, '.3f'):>14}"
+                f"{fmt(statistics.fmean(rescues) if rescues else None, '.2f'):>9}"
+                f"{statistics.median(r['runtime_s'] for r in rs):>10.2f}"
+            )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--instances", type=int, default=5, help="instances per cell (default 5)")
+    ap.add_argument("--cells", default="default", help="'default', 'quick' or SPEC;SPEC... (see the module text)")
+    ap.add_argument("--planners", default="primal,primal+rescue,lacam,odrm:10")
+    ap.add_argument("--model", help="policy model file (default: the shipped model)")
+    ap.add_argument("--time-limit", type=float, default=60.0, help="seconds per LaCAM / ODrM* instance (default 60, the paper's ODrM* timeout)")
+    ap.add_argument("--rescue-time-limit", type=float, default=10.0, help="seconds per rescue's LaCAM call (default 10)")
+    ap.add_argument("--stall-steps", type=int, default=32, help="steps without a new agent on goal that trigger a rescue (default 32)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads for the policy (default 1)")
+    ap.add_argument("--json", help="write every run's figures here")
+    args = ap.parse_args(argv)
+    if args.instances < 1:
+        raise SystemExit("--instances must be at least 1")
+    torch.set_num_threads(args.threads)
+    cells = parse_cells(args.cells)
+    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
+    runner = PolicyRunner.from_file(args.model) if any(p.startswith("primal") for p in planners) else None
+    runs: dict = {}
+    t_all = time.perf_counter()
+    for cell in cells:
+        insts = cell.instances(args.instances, args.seed)
+        for p in planners:
+            runs[(cell.key, p)] = []
+            for k, inst in enumerate(insts):
+                r = run_planner(p, inst, k, args, runner)
+                runs[(cell.key, p)].append(r)
+                extra = f" share {r['policy_step_share']:.3f}" if "policy_step_share" in r and r["solved"] else ""
+                print(f"[{time.perf_counter() - t_all:7.1f}s] {cell.key:<20} {p:<14} #{k}: "
+                      f"{'solved' if r['solved'] else 'failed'} in {r['runtime_s']:.2f}s{extra}", file=sys.stderr, flush=True)
+    print(f"model: {args.model or 'shipped'}; {args.instances} instances per cell; time limit {args.time_limit:g}s; "
+          f"rescue: stall {args.stall_steps} steps, LaCAM limit {args.rescue_time_limit:g}s")
+    print(table(cells, planners, runs))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            json.dump({f"{c}|{p}": v for (c, p), v in runs.items()}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
