@@ -159,17 +159,25 @@ class GridWorld:
         self.positions = new
         self.occupancy[new[:, 1], new[:, 0]] = np.arange(len(new))
 
-    def step(self, actions: Sequence[int], blocking_labels: np.ndarray | None = None) -> StepResult:
+    def step(
+        self, actions: Sequence[int], blocking_labels: np.ndarray | None = None, order: Sequence[int] | None = None
+    ) -> StepResult:
         """Execute one timestep; returns per-agent rewards and what happened.
 
         An agent that stays on its goal while blocking another (judged on the
         state before the step; ``blocking_labels`` when the caller already
         computed :meth:`blocking_labels`) takes the blocking penalty.
+        ``order`` (a permutation of the agents) replaces the random execution
+        order, for a caller replaying planned moves that must all succeed.
         """
         actions = np.asarray(actions, dtype=np.int64)
         n = self.num_agents
         if actions.shape != (n,):
             raise ValueError(f"expected {n} actions, got shape {actions.shape}")
+        if order is not None:
+            order = np.asarray(order, dtype=np.int64)
+            if not np.array_equal(np.sort(order), np.arange(n)):
+                raise ValueError(f"order must be a permutation of the {n} agents")
         r = self.reward_config
         rewards = np.zeros(n)
         executed = np.zeros(n, dtype=np.int64)
@@ -182,7 +190,8 @@ class GridWorld:
             for i in np.nonzero(staying_on_goal)[0]:
                 blocking[i] = bool(self.blocking_fn(self, int(i)))
         before = self.positions.copy()
-        order = self.rng.permutation(n)
+        if order is None:
+            order = self.rng.permutation(n)
         for i in order:
             a = int(actions[i])
             here = self.positions[i]

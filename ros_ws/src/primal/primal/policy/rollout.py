@@ -17,7 +17,7 @@ import torch
 
 from ..grid import Cell
 from ..observation import ObservationBuilder
-from ..world import GridWorld
+from ..world import GridWorld, StepResult
 from .model_io import load_model
 from .network import PrimalNet
 
@@ -48,9 +48,10 @@ class PolicyRunner:
         self._state: dict[Hashable, tuple[torch.Tensor, torch.Tensor]] = {}
 
     @classmethod
-    def from_file(cls, path=None, mode: str = "greedy", seed: int | None = None) -> "PolicyRunner":
+    def from_file(cls, path=None, mode: str | None = None, seed: int | None = None) -> "PolicyRunner":
+        """Load a model file; ``mode`` None takes the decision mode the model was shipped with."""
         net, meta = load_model(path)
-        return cls(net, meta, mode, seed)
+        return cls(net, meta, mode or meta.get("decision_mode", "greedy"), seed)
 
     def observation_builder(self, grid: np.ndarray) -> ObservationBuilder:
         return ObservationBuilder(grid, fov=self.net.config.fov, distance_cap=self.distance_cap)
@@ -104,6 +105,38 @@ class EpisodeResult:
     on_goal: int  # agents on their goal at the end
 
 
+class Episode:
+    """One test-mode episode: the world, the observation builder and the cells visited so far.
+
+    :func:`run_episode` and :mod:`primal.rescue` both step through this:
+    :meth:`policy_step` lets the policy decide for every agent,
+    :meth:`execute` runs given actions (in a given order, if any).
+    """
+
+    def __init__(self, runner: PolicyRunner, grid: np.ndarray, starts: Sequence[Cell], goals: Sequence[Cell], seed: int | None = None):
+        self.runner = runner
+        self.world = GridWorld(grid, starts, goals, rng=np.random.default_rng(seed))
+        self.builder = runner.observation_builder(self.world.grid)
+        self.keys = list(range(self.world.num_agents))
+        runner.reset()
+        self.paths = [[tuple(map(int, p))] for p in self.world.positions]
+        self.steps = 0
+        self.solved = self.world.all_on_goal()
+
+    def policy_step(self) -> StepResult:
+        maps, vectors = self.builder.build(self.world.positions, self.world.goals)
+        actions, _ = self.runner.decide(self.keys, maps, vectors, step=self.steps)
+        return self.execute(actions)
+
+    def execute(self, actions: Sequence[int], order: Sequence[int] | None = None) -> StepResult:
+        result = self.world.step(actions, order=order)
+        self.steps += 1
+        for i, p in enumerate(self.world.positions):
+            self.paths[i].append((int(p[0]), int(p[1])))
+        self.solved = result.done
+        return result
+
+
 def run_episode(
     runner: PolicyRunner,
     grid: np.ndarray,
@@ -114,19 +147,8 @@ def run_episode(
 ) -> EpisodeResult:
     """Run the policy in the test-mode world until every agent is on its goal or ``max_steps``."""
     t0 = time.perf_counter()
-    world = GridWorld(grid, starts, goals, rng=np.random.default_rng(seed))
-    builder = runner.observation_builder(world.grid)
-    keys = list(range(world.num_agents))
-    runner.reset()
-    paths = [[tuple(map(int, p))] for p in world.positions]
-    solved = world.all_on_goal()
-    steps = 0
-    while not solved and steps < max_steps:
-        maps, vectors = builder.build(world.positions, world.goals)
-        actions, _ = runner.decide(keys, maps, vectors, step=steps)
-        result = world.step(actions)
-        steps += 1
-        for i, p in enumerate(world.positions):
-            paths[i].append((int(p[0]), int(p[1])))
-        solved = result.done
-    return EpisodeResult(solved, steps, paths, time.perf_counter() - t0, int(world.on_goal().sum()))
+    episode = Episode(runner, grid, starts, goals, seed)
+    while not episode.solved and episode.steps < max_steps:
+        episode.policy_step()
+    on_goal = int(episode.world.on_goal().sum())
+    return EpisodeResult(episode.solved, episode.steps, episode.paths, time.perf_counter() - t0, on_goal)

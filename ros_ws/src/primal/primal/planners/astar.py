@@ -1,0 +1,390 @@
+"""Single-agent search on the 4-connected grid: true distances, A*, space-time A*.
+
+Internally a cell ``(x, y)`` is the flat index ``v = y * width + x`` of
+``grid.ravel()``; searches run on these ints because tuples cost several times
+more to hash.  :class:`DistanceCache` holds one map's graph and the BFS
+true-distance map of every goal asked for, so the heuristic of all planners is
+exact on the static map and repeated queries on one map cost a lookup.
+"""
+
+from __future__ import annotations
+
+import heapq
+import threading
+from collections import OrderedDict, deque
+from collections.abc import Collection, Mapping
+
+import numpy as np
+
+from ..grid import Cell
+
+INF = 1 << 30  # distance to an unreachable cell; larger than any path
+
+
+class DistanceCache:
+    """The free-cell graph of one grid and true-distance maps per goal.
+
+    ``nbrs[v]`` lists the free 4-neighbours of flat cell ``v`` (NORTH, EAST,
+    SOUTH, WEST order, as :func:`primal.grid.neighbours`); ``component[v]``
+    labels its connected region (-1 for obstacles).
+    """
+
+    def __init__(self, grid: np.ndarray):
+        grid = np.asarray(grid, dtype=bool)
+        self.grid = grid
+        self.height, self.width = grid.shape
+        self.size = self.height * self.width
+        w, h = self.width, self.height
+        free = (~grid).ravel().tolist()
+        self.free = free
+        nbrs: list[tuple[int, ...]] = [()] * self.size
+        for v in range(self.size):
+            if not free[v]:
+                continue
+            x, y = v % w, v // w
+            out = []
+            if y + 1 < h and free[v + w]:
+                out.append(v + w)
+            if x + 1 < w and free[v + 1]:
+                out.append(v + 1)
+            if y > 0 and free[v - w]:
+                out.append(v - w)
+            if x > 0 and free[v - 1]:
+                out.append(v - 1)
+            nbrs[v] = tuple(out)
+        self.nbrs = nbrs
+        comp = [-1] * self.size
+        label = 0
+        for v in range(self.size):
+            if free[v] and comp[v] < 0:
+                comp[v] = label
+                todo = [v]
+                while todo:
+                    u = todo.pop()
+                    for n in nbrs[u]:
+                        if comp[n] < 0:
+                            comp[n] = label
+                            todo.append(n)
+                label += 1
+        self.component = comp
+        self._dist: dict[int, list[int]] = {}
+
+    def index(self, cell: Cell) -> int:
+        return int(cell[1]) * self.width + int(cell[0])
+
+    def cell(self, v: int) -> Cell:
+        return (v % self.width, v // self.width)
+
+    def dist(self, goal: int) -> list[int]:
+        """Flat list of true distances to flat cell ``goal`` (``INF`` where unreachable)."""
+        d = self._dist.get(goal)
+        if d is None:
+            d = [INF] * self.size
+            d[goal] = 0
+            frontier = deque([goal])
+            nbrs = self.nbrs
+            while frontier:
+                u = frontier.popleft()
+                du = d[u] + 1
+                for n in nbrs[u]:
+                    if d[n] == INF:
+                        d[n] = du
+                        frontier.append(n)
+            self._dist[goal] = d
+        return d
+
+    def distance_map(self, goal: Cell) -> np.ndarray:
+        """``grid``-shaped int32 true distances to ``goal``; -1 where unreachable or blocked."""
+        d = np.array(self.dist(self.index(goal)), dtype=np.int64).reshape(self.height, self.width)
+        d[d >= INF] = -1
+        return d.astype(np.int32)
+
+    def distance(self, a: Cell, b: Cell) -> int | None:
+        """Length of a shortest path from ``a`` to ``b`` on the static map, None if none."""
+        d = self.dist(self.index(b))[self.index(a)]
+        return None if d >= INF else d
+
+
+_CACHES: OrderedDict[tuple, DistanceCache] = OrderedDict()
+_CACHE_SLOTS = 8
+_CACHES_LOCK = threading.Lock()  # CBS's prover thread shares the caches
+
+
+def distance_cache(grid: np.ndarray) -> DistanceCache:
+    """The shared :class:`DistanceCache` of ``grid`` (one per distinct map, LRU of 8)."""
+    grid = np.asarray(grid, dtype=bool)
+    key = (grid.shape, grid.tobytes())
+    with _CACHES_LOCK:
+        cache = _CACHES.get(key)
+        if cache is not None:
+            _CACHES.move_to_end(key)
+            return cache
+    cache = DistanceCache(grid)
+    with _CACHES_LOCK:
+        cache = _CACHES.setdefault(key, cache)
+        while len(_CACHES) > _CACHE_SLOTS:
+            _CACHES.popitem(last=False)
+    return cache
+
+
+def astar(
+    grid: np.ndarray,
+    start: Cell,
+    goal: Cell,
+    blocked: Collection[Cell] = frozenset(),
+    heuristic: DistanceCache | None = None,
+) -> list[Cell] | None:
+    """A shortest 4-connected path ``start`` .. ``goal``, or None if there is none.
+
+    ``blocked`` cells (e.g. other agents' current cells) are extra obstacles;
+    ``start`` itself never counts as blocked.  The heuristic is the true
+    distance on the static map (``heuristic``, by default the shared cache of
+    ``grid``), exact without ``blocked`` and admissible with it.
+    """
+    cache = heuristic if heuristic is not None else distance_cache(grid)
+    s, g = cache.index(start), cache.index(goal)
+    if not (cache.free[s] and cache.free[g]):
+        return None
+    dist = cache.dist(g)
+    if dist[s] >= INF:
+        return None
+    blocked_v = {cache.index(c) for c in blocked} - {s}
+    if g in blocked_v:
+        return None
+    nbrs = cache.nbrs
+    if not blocked_v:
+        # The distance map is exact: descend it.
+        path = [s]
+        v = s
+        while v != g:
+            v = next(n for n in nbrs[v] if dist[n] == dist[v] - 1)
+            path.append(v)
+        return [cache.cell(v) for v in path]
+    parent = {s: -1}
+    best = {s: 0}
+    heap = [(dist[s], 0, s)]
+    while heap:
+        _, neg_g, v = heapq.heappop(heap)
+        gv = -neg_g
+        if gv > best[v]:
+            continue
+        if v == g:
+            path = [v]
+            while parent[v] >= 0:
+                v = parent[v]
+                path.append(v)
+            return [cache.cell(u) for u in reversed(path)]
+        gn = gv + 1
+        for n in nbrs[v]:
+            if n in blocked_v or dist[n] >= INF:
+                continue
+            if gn < best.get(n, INF):
+                best[n] = gn
+                parent[n] = v
+                heapq.heappush(heap, (gn + dist[n], -gn, n))
+    return None
+
+
+class Constraints:
+    """What a space-time path must avoid, in flat cells.
+
+    ``vertex``: ``(v, t)`` pairs the agent may not occupy; ``edge``:
+    ``(u, v, t)`` moves ``u -> v`` arriving at ``t`` it may not make;
+    ``parked``: cell -> time from which it is blocked for good (an agent of
+    higher priority resting on its goal).
+    """
+
+    __slots__ = ("vertex", "edge", "parked")
+
+    def __init__(
+        self,
+        vertex: Collection[tuple[int, int]] = (),
+        edge: Collection[tuple[int, int, int]] = (),
+        parked: Mapping[int, int] | None = None,
+    ):
+        self.vertex = set(vertex)
+        self.edge = set(edge)
+        self.parked = dict(parked or {})
+
+
+def space_time_astar(
+    cache: DistanceCache,
+    start: int,
+    goal: int,
+    constraints: Constraints | None = None,
+    conflict_table: tuple[Mapping[int, int], Mapping[int, int]] | None = None,
+    budget=None,
+) -> list[int] | None:
+    """Earliest-arrival path of flat cells, timestep 0 at ``start``, or None.
+
+    The path ends at the first time ``T`` the agent can reach ``goal`` and stay
+    there for good: no vertex constraint on ``goal`` at any ``t >= T`` and no
+    parking on it.  Past the last constrained timestep ``Tc`` the problem is
+    static, so states ``(v, t > Tc)`` are merged into ``(v, Tc + 1)``: the
+    state space is finite and the search ends with None when no path exists.
+
+    ``conflict_table`` = (occupancy ``t * size + v -> count`` of other agents,
+    cell -> time from which another agent rests on it) breaks ties among
+    equal-cost paths towards fewer conflicts with those agents.
+    """
+    c = constraints if constraints is not None else Constraints()
+    size = cache.size
+    dist = cache.dist(goal)
+    if dist[start] >= INF or goal in c.parked:
+        return None
+    vertex = {t * size + v for v, t in c.vertex}
+    edge = {(t * size + u) * size + v for u, v, t in c.edge}
+    parked = c.parked
+    horizon = max(
+        max((t for _, t in c.vertex), default=0),
+        max((t for _, _, t in c.edge), default=0),
+        max(parked.values(), default=0),
+    )
+    goal_free_from = max((t for v, t in c.vertex if v == goal), default=-1) + 1
+    occ, rest = conflict_table if conflict_table is not None else ({}, {})
+    nbrs = cache.nbrs
+    collapse = horizon + 1
+    # Heap entries: (f, conflicts, -t, v, parent state key); key = min(t, collapse) * size + v.
+    heap = [(dist[start], 0, 0, start, -1)]
+    parent: dict[int, int] = {}
+    pops = 0
+    while heap:
+        _, conf, neg_t, v, pkey = heapq.heappop(heap)
+        t = -neg_t
+        key = (t if t < collapse else collapse) * size + v
+        if key in parent:
+            continue
+        parent[key] = pkey
+        if v == goal and t >= goal_free_from:
+            path = []
+            while key >= 0:
+                path.append(key % size)
+                key = parent[key]
+            path.reverse()
+            return path
+        pops += 1
+        if budget is not None and not pops & 1023:
+            budget.check()
+        tn = t + 1
+        kt = (tn if tn < collapse else collapse) * size
+        for n in nbrs[v] + (v,):
+            if kt + n in parent or dist[n] >= INF:
+                continue
+            nk = tn * size + n
+            if nk in vertex:
+                continue
+            if (tn * size + v) * size + n in edge:
+                continue
+            p = parked.get(n)
+            if p is not None and tn >= p:
+                continue
+            cn = conf
+            if occ:
+                cn += occ.get(nk, 0)
+            if rest:
+                r = rest.get(n)
+                if r is not None and tn >= r:
+                    cn += 1
+            heapq.heappush(heap, (tn + dist[n], cn, -tn, n, key))
+    return None
+
+
+def joint_space_time_astar(
+    cache: DistanceCache,
+    starts: list[int],
+    goals: list[int],
+    constraints: list[Constraints],
+    budget=None,
+) -> list[list[int]] | None:
+    """Jointly optimal (sum of costs) conflict-free paths of a small group, or None.
+
+    A* over ``(t, joint state)`` with operator decomposition (one agent's move
+    per intermediate node).  Member ``k`` obeys ``constraints[k]``; members
+    never share a cell or swap.  A member's state is its cell or -1, "resting on
+    its goal for good" (free, never left, allowed only once no constraint
+    touches its goal any more), so the cost is the standard sum of costs.
+    Past the last constrained timestep the problem is static and states are
+    merged across time, so the search space is finite.
+    """
+    k = len(starts)
+    size = cache.size
+    nbrs = cache.nbrs
+    dists = [cache.dist(g) for g in goals]
+    if any(d[s] >= INF for d, s in zip(dists, starts)) or any(c.parked for c in constraints):
+        return None
+    vertex = [{t * size + v for v, t in c.vertex} for c in constraints]
+    edge = [{(t * size + u) * size + v for u, v, t in c.edge} for c in constraints]
+    free_from = [max((t for v, t in c.vertex if v == g), default=-1) + 1 for c, g in zip(constraints, goals)]
+    horizon = max(
+        [t for c in constraints for _, t in c.vertex] + [t for c in constraints for _, _, t in c.edge] + [0]
+    )
+    collapse = horizon + 1
+    start = tuple(starts)
+    h0 = sum(d[s] for d, s in zip(dists, start))
+    tick = 0
+    # (f, h, tick, g, t, state, od, parent key); od = None or (member, partial move tuple)
+    heap = [(h0, h0, 0, 0, 0, start, None, None)]
+    closed: dict[tuple, tuple | None] = {}
+    pops = 0
+    while heap:
+        _, h, _, g, t, state, od, pkey = heapq.heappop(heap)
+        pops += 1
+        if budget is not None and not pops & 1023:
+            budget.check()
+        if od is None:
+            key = (t if t < collapse else collapse, state)
+            if key in closed:
+                continue
+            closed[key] = pkey
+            if all(s < 0 for s in state):
+                seq = []
+                while key is not None:
+                    seq.append(key[1])
+                    key = closed[key]
+                seq.reverse()
+                return [[st[j] for st in seq[: next(i for i, st in enumerate(seq) if st[j] < 0)]] for j in range(k)]
+            j, partial, base = 0, (), key
+        else:
+            j, partial = od
+            base = pkey
+        tn = t + 1
+        s = state[j]
+        goal = goals[j]
+        dist = dists[j]
+        if s < 0:
+            options: tuple = (-1,)
+        else:
+            options = nbrs[s] + (s,) + ((-1,) if s == goal and free_from[j] <= tn else ())
+        here = s if s >= 0 else goal
+        hk = dist[here]
+        last = j + 1 == k
+        for o in options:
+            cell = o if o >= 0 else goal
+            if dist[cell] >= INF:
+                continue
+            if o >= 0 and (tn * size + cell in vertex[j] or (tn * size + here) * size + cell in edge[j]):
+                continue
+            clash = False
+            for i, pi in enumerate(partial):
+                ci = pi if pi >= 0 else goals[i]
+                if ci == cell:
+                    clash = True
+                    break
+                if cell != here:
+                    si = state[i]
+                    if (si if si >= 0 else goals[i]) == cell and ci == here:
+                        clash = True
+                        break
+            if clash:
+                continue
+            gn = g + (1 if o >= 0 else 0)
+            hn = h - hk + (dist[cell] if o >= 0 else 0)
+            tick += 1
+            if last:
+                new = partial + (o,)
+                if (tn if tn < collapse else collapse, new) in closed:
+                    continue
+                heapq.heappush(heap, (gn + hn, hn, tick, gn, tn, new, None, base))
+            else:
+                heapq.heappush(heap, (gn + hn, hn, tick, gn, t, state, (j + 1, partial + (o,)), base))
+    return None

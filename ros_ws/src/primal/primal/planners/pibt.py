@@ -1,0 +1,368 @@
+"""PIBT: one joint step of many agents by priority inheritance with backtracking.
+
+After Okumura, Machida, Defago & Tamura, "Priority inheritance with
+backtracking for iterative multi-agent path finding" (AIJ 2022), used here as
+LaCAM's configuration generator (Okumura, AAAI 2023), with the swap technique
+of LaCAM* (Okumura, IJCAI 2023).
+
+One call of :meth:`PIBT.step` maps a configuration (one flat cell per agent)
+to the next.  Agents decide in priority order; an agent ranks its own cell and
+its neighbours by true distance to its goal and takes the best cell nobody has
+reserved.  If that cell holds an agent that has not decided yet, that agent
+inherits the priority and must move away first (it may not take the cell of
+the agent that pushed it); if it cannot, the pusher backtracks to its next
+cell.  The result never has two agents on one cell nor two agents swapping
+cells; an agent may follow another into the cell it leaves.
+
+Rotations (a cycle of agents each moving into the next one's cell) are legal
+in standard MAPF but cannot happen in PRIMAL's gridworld, which executes moves
+one at a time; ``rotations=False`` excludes them, so that every step can be
+executed there in a leader-first order.
+
+Swap technique (LaCAM*): PIBT alone cannot let two agents that must pass each
+other in a corridor do so: the pusher keeps pushing the other back.  When the
+best cell of agent ``i`` holds an agent ``j`` that has to get past ``i``
+(found by walking the corridor ahead), and there is a branching cell behind
+``i``, ``i`` ranks its cells in reverse (it backs away) and pulls ``j`` into
+the cell it leaves, until both reach the branch and can pass.
+
+Distances come from :func:`distance_tables`: the same true distances as
+:meth:`DistanceCache.dist`, but computed for all goals at once by a numpy
+breadth-first search and stored compactly, since hundreds of agents on a
+160x160 map would otherwise cost seconds of Python BFS and hundreds of MB of
+lists.
+"""
+
+from __future__ import annotations
+
+import random
+import weakref
+from array import array
+from collections.abc import Sequence
+
+import numpy as np
+
+from .astar import DistanceCache
+
+_CHUNK = 64  # goals per batched BFS (bounds its scratch memory)
+_MEMO_CELLS = 1 << 26  # table entries remembered (128 MB of uint16) before the memo is cleared
+# The tables of the last map asked for: (weak reference to its cache, goal -> table).
+_memo: tuple[weakref.ref, dict[int, Sequence[int]]] | None = None
+
+
+def distance_tables(cache: DistanceCache, goals: Sequence[int], budget=None) -> list[Sequence[int]]:
+    """True distance to each flat goal cell, indexed by flat cell (a large value where unreachable).
+
+    Equal to ``cache.dist(goal)`` where that is finite.  The tables come from
+    one batched BFS per chunk of goals (on a grid padded with a wall, so that
+    the four neighbours of flat padded cell ``v`` are ``v +- 1`` and
+    ``v +- width``) and those of the last map are remembered, so repeated
+    plans on one map (the rescue) pay once.
+    """
+    global _memo
+    if _memo is None or _memo[0]() is not cache or len(_memo[1]) * cache.size > _MEMO_CELLS:
+        _memo = (weakref.ref(cache), {})
+    memo = _memo[1]
+    missing = [g for g in dict.fromkeys(goals) if g not in memo]
+    h, w = cache.height, cache.width
+    wp = w + 2
+    padded_size = (h + 2) * wp
+    big = cache.size >= 0xFFFE
+    dtype, code = (np.uint32, "I") if big else (np.uint16, "H")
+    unseen = np.iinfo(dtype).max
+    free = np.zeros((h + 2, wp), dtype=bool)
+    free[1:-1, 1:-1] = ~cache.grid
+    row = np.where(free.ravel(), unseen, unseen - 1).astype(dtype)
+    steps = (wp, 1, -wp, -1)
+    for k0 in range(0, len(missing), _CHUNK):
+        if budget is not None:
+            budget.check()
+        chunk = missing[k0 : k0 + _CHUNK]
+        dist = np.tile(row, len(chunk))
+        front = np.arange(len(chunk), dtype=np.int64) * padded_size
+        front += [(g // w + 1) * wp + g % w + 1 for g in chunk]
+        dist[front] = 0
+        d = 0
+        while front.size:
+            d += 1
+            layer = []
+            # One direction at a time: a shift of a duplicate-free frontier has
+            # no duplicates, and cells claimed by an earlier direction are
+            # filtered out, so the next frontier needs no deduplication.
+            for s in steps:
+                c = front + s
+                c = c[dist[c] == unseen]
+                dist[c] = d
+                layer.append(c)
+            front = np.concatenate(layer)
+        inner = dist.reshape(len(chunk), h + 2, wp)[:, 1:-1, 1:-1]
+        inner = np.where(inner == unseen - 1, unseen, inner)
+        for g, table in zip(chunk, inner):
+            memo[g] = array(code, np.ascontiguousarray(table).tobytes())
+    return [memo[g] for g in goals]
+
+
+class PIBT:
+    """The configuration generator for one instance: graph, goals and distance tables.
+
+    ``seed`` drives the random tie-breaking; ``swap`` enables the swap
+    technique; ``rotations=False`` forbids cyclic moves (see the module text).
+    """
+
+    def __init__(
+        self,
+        cache: DistanceCache,
+        goals: Sequence[int],
+        dists: Sequence[Sequence[int]] | None = None,
+        seed: int = 0,
+        swap: bool = True,
+        rotations: bool = True,
+    ):
+        self.nbrs = cache.nbrs
+        self.size = cache.size
+        self.goals = list(goals)
+        self.n = len(self.goals)
+        self.dists = list(dists) if dists is not None else distance_tables(cache, self.goals)
+        self.rng = random.Random(seed)
+        self.swap = swap
+        self.rotations = rotations
+        # A dead end holding an agent on its own goal is ignored when walking
+        # corridors for the swap technique: that agent need not move.
+        self.dead_end = [len(nb) == 1 for nb in self.nbrs]
+        self._occ_now: list[int] = []
+        self._occ_next: list[int] = []
+        self._next: list[int] = []
+        self._config: Sequence[int] = ()
+
+    # -- one joint step ------------------------------------------------------
+
+    def step(self, config: Sequence[int], order: Sequence[int], constraints: Sequence[tuple[int, int]] = ()) -> list[int] | None:
+        """The next configuration from ``config``, or None when none obeys the constraints.
+
+        ``order`` lists the agents by decreasing priority; ``constraints`` are
+        ``(agent, cell)`` pairs fixing some agents' next cells (each a
+        neighbour of, or equal to, the agent's cell), as LaCAM's low level
+        asks.  None when the constraints conflict among themselves or an agent
+        deciding at top level finds no cell.
+        """
+        size = self.size
+        occ_now = [-1] * size
+        for i, v in enumerate(config):
+            occ_now[v] = i
+        occ_next = [-1] * size
+        nxt = [-1] * self.n
+        self._occ_now, self._occ_next, self._next, self._config = occ_now, occ_next, nxt, config
+        for i, v in constraints:
+            if occ_next[v] >= 0:
+                return None
+            j = occ_now[v]
+            if j >= 0 and j != i and nxt[j] == config[i]:
+                return None
+            nxt[i] = v
+            occ_next[v] = i
+        goals = self.goals
+        for i in order:
+            if nxt[i] < 0:
+                v = config[i]
+                # An agent resting on its goal that nobody displaced stays (PIBT's first choice).
+                if v == goals[i] and occ_next[v] < 0:
+                    nxt[i] = v
+                    occ_next[v] = i
+                elif not self._decide(i):
+                    return None
+        if not self.rotations and constraints and has_rotation(config, nxt):
+            return None
+        return nxt
+
+    def _ranked(self, i: int, v: int) -> list[int]:
+        """Agent ``i``'s candidate cells from ``v``: closer to its goal first, then staying, then
+        farther; among equals, cells nobody stands on first, the rest in random order."""
+        d = self.dists[i]
+        dv = d[v]
+        nb = self.nbrs[v]
+        closer = [u for u in nb if d[u] < dv]
+        farther = [u for u in nb if d[u] >= dv]
+        if len(closer) > 1:
+            self._tie_break(closer)
+        closer.append(v)
+        if farther:
+            if len(farther) > 1:
+                self._tie_break(farther)
+            closer.extend(farther)
+        return closer
+
+    def _tie_break(self, cells: list[int]) -> None:
+        occ = self._occ_now
+        if len(cells) == 2:
+            a, b = cells
+            ta, tb = occ[a] >= 0, occ[b] >= 0
+            if ta > tb or (ta == tb and self.rng.random() < 0.5):
+                cells[0], cells[1] = b, a
+        else:
+            rnd = self.rng.random
+            cells.sort(key=lambda u: (occ[u] >= 0, rnd()))
+
+    def _decide(self, root: int) -> bool:
+        """PIBT(root) with an explicit stack (an inheritance chain may be as long as the team)."""
+        occ_now, occ_next, nxt, config = self._occ_now, self._occ_next, self._next, self._config
+        check_cycles = not self.rotations
+        # Frame: [agent, ranked cells, next index, swap partner or -1]
+        stack = [self._frame(root)]
+        outcome = None  # result of the frame just popped, for the one below
+        while stack:
+            frame = stack[-1]
+            i, cells, k, partner = frame
+            vi = config[i]
+            if outcome is None or outcome is False:
+                outcome = None
+                while k < len(cells):
+                    u = cells[k]
+                    k += 1
+                    if occ_next[u] >= 0:
+                        continue
+                    j = occ_now[u]
+                    if j >= 0 and j != i:
+                        if nxt[j] == vi:  # would swap with j
+                            continue
+                        if nxt[j] >= 0 and check_cycles and _closes_cycle(j, vi, nxt, occ_now, config):
+                            continue
+                    occ_next[u] = i
+                    nxt[i] = u
+                    if j < 0 or j == i or nxt[j] >= 0:
+                        outcome = True
+                        break
+                    frame[2] = k
+                    stack.append(self._frame(j))
+                    break
+                else:
+                    # No cell: stay (the pusher, whose reservation this overwrites, backtracks).
+                    occ_next[vi] = i
+                    nxt[i] = vi
+                    stack.pop()
+                    outcome = False
+                    continue
+                if outcome is None:
+                    continue  # a pushed agent decides first
+            # Agent i holds cells[k - 1].
+            if (
+                partner >= 0
+                and k == 1
+                and nxt[partner] < 0
+                and occ_next[vi] < 0
+                and not (check_cycles and _closes_cycle(i, config[partner], nxt, occ_now, config))
+            ):
+                nxt[partner] = vi
+                occ_next[vi] = partner
+            stack.pop()
+            outcome = True
+        return bool(outcome)
+
+    def _frame(self, i: int) -> list:
+        v = self._config[i]
+        cells = self._ranked(i, v)
+        partner = -1
+        if self.swap and cells[0] != v:
+            partner = self._swap_partner(i, v, cells[0])
+            if partner >= 0:
+                cells.reverse()
+        return [i, cells, 0, partner]
+
+    # -- swap technique ------------------------------------------------------
+
+    def _swap_partner(self, i: int, v: int, best: int) -> int:
+        """The agent ``i`` must let pass by backing off (see the module text), or -1."""
+        occ_now, nxt = self._occ_now, self._next
+        j = occ_now[best]
+        if j >= 0 and nxt[j] < 0 and self._must_pass(i, j, v, best) and self._room_behind(best, v):
+            return j
+        for u in self.nbrs[v]:
+            k = occ_now[u]
+            if k < 0 or u == best:
+                continue
+            if self._must_pass(k, i, v, best) and self._room_behind(best, v):
+                return k
+        return -1
+
+    def _exits(self, cell: int, came_from: int) -> tuple[int, int]:
+        """Number of ways on from ``cell`` other than back to ``came_from``, and one of them."""
+        occ, goals, dead_end = self._occ_now, self.goals, self.dead_end
+        count, last = 0, -1
+        for u in self.nbrs[cell]:
+            if u == came_from:
+                continue
+            a = occ[u]
+            if dead_end[u] and a >= 0 and goals[a] == u:
+                continue
+            count += 1
+            last = u
+        return count, last
+
+    def _must_pass(self, pusher: int, puller: int, at: int, ahead: int) -> bool:
+        """Whether ``pusher`` (on ``at``, heading for ``ahead`` where ``puller`` is) and ``puller``
+        must pass each other: pushing ``puller`` down the corridor while that brings ``pusher``
+        closer reaches no side branch, and ``puller`` wants to go the other way."""
+        dp = self.dists[pusher]
+        back, front = at, ahead
+        while dp[front] < dp[back]:
+            count, way = self._exits(front, back)
+            if count >= 2:
+                return False  # puller can step aside here
+            if count == 0:
+                break
+            back, front = front, way
+        dq = self.dists[puller]
+        return dq[back] < dq[front] and (dp[back] == 0 or dp[front] < dp[back])
+
+    def _room_behind(self, ahead: int, at: int) -> bool:
+        """Whether backing off from ``at`` (away from ``ahead``) reaches a branching cell."""
+        back, front = ahead, at
+        while front != ahead:
+            count, way = self._exits(front, back)
+            if count >= 2:
+                return True
+            if count == 0:
+                return False
+            back, front = front, way
+        return False
+
+
+def _closes_cycle(j: int, cell: int, nxt: Sequence[int], occ_now: Sequence[int], config: Sequence[int]) -> bool:
+    """Whether following the decided moves from agent ``j`` leads into ``cell``."""
+    seen = 0
+    while j >= 0 and nxt[j] >= 0 and nxt[j] != config[j]:
+        w = nxt[j]
+        if w == cell:
+            return True
+        j = occ_now[w]
+        seen += 1
+        if seen > len(nxt):
+            return True  # already a cycle elsewhere; refuse to extend it
+    return False
+
+
+def leader_first_order(before: Sequence, after: Sequence) -> list[int] | None:
+    """An order of the agents of the joint move ``before -> after`` (cells, one per agent) in
+    which every agent entering an occupied cell comes after the agent leaving it, as PRIMAL's
+    gridworld needs to execute it; None when agents rotate (no such order exists)."""
+    at = {c: i for i, c in enumerate(before)}
+    leader = [at.get(b, -1) if b != a else -1 for a, b in zip(before, after)]
+    state = [0] * len(before)  # 0 unplaced, 1 on the current chain, 2 placed
+    order: list[int] = []
+    for s in range(len(before)):
+        chain = []
+        a = s
+        while a >= 0 and state[a] == 0:
+            state[a] = 1
+            chain.append(a)
+            a = leader[a]
+        if a >= 0 and state[a] == 1:
+            return None
+        for b in reversed(chain):
+            state[b] = 2
+            order.append(b)
+    return order
+
+
+def has_rotation(before: Sequence, after: Sequence) -> bool:
+    """Whether the joint move ``before -> after`` has a cycle of agents each entering the next one's cell."""
+    return leader_first_order(before, after) is None

@@ -1,0 +1,173 @@
+"""PRIMAL first, a complete planner for the laggards (the paper's Section V-A suggestion).
+
+The learned policy runs in the test-mode world, exactly as
+:func:`primal.policy.rollout.run_episode` runs it (same
+:class:`~primal.policy.rollout.Episode` loop).  When the team stalls (for
+``stall_steps`` steps the number of agents on their goal has not exceeded its
+best since the start or the last rescue) or the policy's step cap is reached,
+LaCAM plans the rest of the problem from the current state, for all agents
+(agents already on goal may have to step aside), and the plan is executed in
+the same world, one joint step at a time.
+
+Execution.  The world executes moves one agent after another, so a move into
+the cell of an agent that is leaving succeeds only if that agent goes first.
+Each planned step is executed in leader-first order (a topological order of
+"enters the cell of"); LaCAM plans with ``rotations=False`` because a cycle of
+such moves has no such order.  Every planned move then succeeds; a failure
+would be a bug and raises.
+
+Back to the policy.  A full plan ends with every agent on its goal, so by
+default the first successful rescue finishes the episode.  With ``horizon``
+only that many planned steps are executed and the policy takes over again;
+its LSTM state is then reset: the state summarises the agent's own past
+decisions and observations, which the planned steps skipped, while the zero
+state is the one the policy was trained to start from.  A rescue whose plan
+fails (timeout) executes nothing and keeps the state; the policy continues
+and the next stall tries again.  No rescue after the cap: a failed plan there
+ends the episode.
+
+``policy_step_share`` is the fraction of agent-steps decided by the policy,
+counting each agent's steps from timestep 0 until its final arrival on its
+goal (its cost in :func:`primal.plans.agent_cost`; until the end of the
+episode for an agent that never arrives).  It is 1.0 when no agent ever has
+to move.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .grid import Cell, action_between
+from .planners import lacam
+from .planners.pibt import leader_first_order
+from .plans import agent_cost, pad_paths
+
+if TYPE_CHECKING:
+    from .policy.rollout import Episode, PolicyRunner
+
+DEFAULT_STALL_STEPS = 32
+DEFAULT_RESCUE_TIME_LIMIT_S = 10.0
+
+
+@dataclass
+class RescueResult:
+    solved: bool
+    reason: str | None  # None, "max_steps", "timeout" or "no_solution" (the last rescue's verdict)
+    steps: int
+    paths: list[list[Cell]]
+    runtime_s: float
+    on_goal: int  # agents on their goal at the end
+    policy_step_share: float
+    policy_steps: int  # timesteps decided by the policy (the rest were planned)
+    rescues: list[dict] = field(default_factory=list)  # {step, agents_off_goal, runtime_s, planned_steps, reason}
+
+
+def run_with_rescue(
+    runner: PolicyRunner,
+    grid: np.ndarray,
+    starts: Sequence[Cell],
+    goals: Sequence[Cell],
+    max_steps: int,
+    seed: int | None = None,
+    stall_steps: int = DEFAULT_STALL_STEPS,
+    time_limit: float = DEFAULT_RESCUE_TIME_LIMIT_S,
+    horizon: int | None = None,
+) -> RescueResult:
+    """Run the policy and rescue it with LaCAM (see the module text).
+
+    ``max_steps`` caps the policy's steps (a rescue's planned steps may go
+    past it); ``time_limit`` bounds each LaCAM call; ``horizon`` limits the
+    planned steps executed per rescue before the cap (None: the whole plan).
+    """
+    if stall_steps < 1:
+        raise ValueError(f"stall_steps must be at least 1, got {stall_steps}")
+    if horizon is not None and horizon < 1:
+        raise ValueError(f"horizon must be at least 1, got {horizon}")
+    from .policy.rollout import Episode  # torch; this module's constants stay importable without it
+    t0 = time.perf_counter()
+    episode = Episode(runner, grid, starts, goals, seed)
+    world = episode.world
+    by_policy: list[bool] = []  # per timestep: decided by the policy
+    rescues: list[dict] = []
+    reason = None
+    best = int(world.on_goal().sum())
+    last_progress = 0
+    while not episode.solved:
+        capped = episode.steps >= max_steps
+        if capped or episode.steps - last_progress >= stall_steps:
+            record = _rescue(episode, time_limit, None if capped else horizon, 0 if seed is None else seed + len(rescues))
+            rescues.append(record)
+            executed = record["planned_steps"]
+            by_policy.extend([False] * executed)
+            if episode.solved:
+                break
+            if capped or record["reason"] == "no_solution":
+                reason = record["reason"] or "max_steps"
+                break
+            if executed:
+                runner.reset()
+            best = int(world.on_goal().sum())
+            last_progress = episode.steps
+            continue
+        episode.policy_step()
+        by_policy.append(True)
+        count = int(world.on_goal().sum())
+        if count > best:
+            best, last_progress = count, episode.steps
+    share = policy_step_share(episode.paths, goals, by_policy)
+    return RescueResult(
+        solved=episode.solved,
+        reason=None if episode.solved else reason,
+        steps=episode.steps,
+        paths=episode.paths,
+        runtime_s=time.perf_counter() - t0,
+        on_goal=int(world.on_goal().sum()),
+        policy_step_share=share,
+        policy_steps=sum(by_policy),
+        rescues=rescues,
+    )
+
+
+def _rescue(episode: Episode, time_limit: float, horizon: int | None, seed: int) -> dict:
+    """Plan from the current state with LaCAM and execute (up to ``horizon`` steps of) the plan."""
+    world = episode.world
+    here = [(int(x), int(y)) for x, y in world.positions]
+    goals = [(int(x), int(y)) for x, y in world.goals]
+    off_goal = int((~world.on_goal()).sum())
+    res = lacam.plan(world.grid, here, goals, time_limit=time_limit, seed=seed, rotations=False)
+    record = {"step": episode.steps, "agents_off_goal": off_goal, "runtime_s": res.runtime_s, "planned_steps": 0, "reason": res.reason}
+    if not res.solved:
+        return record
+    plan = pad_paths(res.paths)
+    length = len(plan[0]) - 1 if plan else 0
+    if horizon is not None:
+        length = min(length, horizon)
+    for t in range(1, length + 1):
+        before = [p[t - 1] for p in plan]
+        after = [p[t] for p in plan]
+        actions = [action_between(a, b) for a, b in zip(before, after)]
+        order = leader_first_order(before, after)
+        if order is None:
+            raise RuntimeError(f"planned step {t} of the rescue at step {record['step']} rotates agents")
+        result = episode.execute(actions, order=order)
+        if result.failed.any() or any(tuple(map(int, p)) != c for p, c in zip(world.positions, after)):
+            stuck = [int(i) for i in np.nonzero(result.failed)[0]]
+            raise RuntimeError(f"planned step {t} of the rescue at step {record['step']} failed for agents {stuck}")
+        record["planned_steps"] = t
+    return record
+
+
+def policy_step_share(paths: Sequence[Sequence[Cell]], goals: Sequence[Cell], by_policy: Sequence[bool]) -> float:
+    """Fraction of agent-steps, until each agent's final arrival, that the policy decided."""
+    decided = np.concatenate([[0], np.cumsum(np.asarray(by_policy, dtype=np.int64))])
+    policy = total = 0
+    for path, goal in zip(paths, goals):
+        arrival = agent_cost(path, goal) if tuple(path[-1]) == tuple(goal) else len(path) - 1
+        policy += int(decided[arrival])
+        total += arrival
+    return policy / total if total else 1.0

@@ -1,0 +1,162 @@
+"""``primal solve``: plan one MovingAI instance with a centralized planner or the learned policy.
+
+    primal solve --map FILE.map --scen FILE.scen [--agents N]
+                 --planner {cbs,odrm,lacam,primal,primal+rescue} [--epsilon E]
+                 [--time-limit SECONDS] [--max-steps T] [--stall-steps S]
+                 [--model PATH] [--seed K] --out PLAN.json
+
+PLAN.json holds ``planner``, ``solved``, ``reason`` (null, "timeout",
+"no_solution" or "max_steps"), ``runtime_s``, ``sum_of_costs`` and
+``makespan`` (null unless solved) and ``paths``: one list of ``[x, y]`` cells
+per agent in MovingAI coordinates (y from the top line), timestep 0 at the
+start.  An unsolved run keeps what was executed or planned so far (possibly
+nothing).  Every solved plan passes :func:`primal.plans.validate_plan` before
+it is written.  The exit status is 0 whenever the planner ran, solved or not.
+
+``primal+rescue`` runs the policy and, when it stalls for ``--stall-steps``
+steps or reaches ``--max-steps``, completes the problem with LaCAM
+(:mod:`primal.rescue`; ``--time-limit`` bounds each LaCAM call).  Its
+PLAN.json adds ``policy_step_share`` and ``rescues`` (a list of ``{step,
+agents_off_goal, runtime_s, planned_steps, reason}``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+from collections.abc import Callable
+
+import numpy as np
+
+from .errors import InputError
+from .grid import Cell, world_to_movingai
+from .movingai import read_map, read_scen
+from .planners.base import PlanResult
+from .plans import makespan, sum_of_costs, validate_plan
+from .rescue import DEFAULT_STALL_STEPS, run_with_rescue
+
+PLANNERS = ("cbs", "odrm", "lacam", "primal", "primal+rescue")
+DEFAULT_TIME_LIMIT_S = 60.0  # the paper's ODrM* timeout
+
+
+def _centralized(module: str) -> Callable[..., PlanResult]:
+    def run(grid, starts, goals, args) -> PlanResult:
+        mod = importlib.import_module(f"primal.planners.{module}")
+        opts = {"epsilon": args.epsilon} if module == "odrm" else {}
+        return mod.plan(grid, starts, goals, time_limit=args.time_limit, **opts)
+
+    return run
+
+
+def _rollout(planner: str):
+    try:
+        return importlib.import_module("primal.policy.rollout")
+    except ModuleNotFoundError as e:
+        if e.name not in ("primal.policy", "primal.policy.rollout"):
+            raise
+        raise InputError("", f"planner {planner!r} needs a trained model: the policy package (primal.policy.rollout) is not installed") from None
+
+
+def _primal(grid, starts, goals, args) -> PlanResult:
+    """The learned policy, run in the test-mode world until all agents rest or ``--max-steps``."""
+    rollout = _rollout("primal")
+    runner = rollout.PolicyRunner.from_file(args.model, mode="greedy", seed=args.seed)
+    cap = args.max_steps if args.max_steps is not None else rollout.paper_step_cap(max(grid.shape))
+    ep = rollout.run_episode(runner, grid, starts, goals, cap, seed=args.seed)
+    return PlanResult(ep.solved, None if ep.solved else "max_steps", ep.paths, ep.runtime_s, ep.steps)
+
+
+def _primal_rescue(grid, starts, goals, args) -> tuple[PlanResult, dict]:
+    """The learned policy, completed by LaCAM when it stalls (see :mod:`primal.rescue`)."""
+    rollout = _rollout("primal+rescue")
+    runner = rollout.PolicyRunner.from_file(args.model, mode="greedy", seed=args.seed)
+    cap = args.max_steps if args.max_steps is not None else rollout.paper_step_cap(max(grid.shape))
+    res = run_with_rescue(runner, grid, starts, goals, cap, seed=args.seed, stall_steps=args.stall_steps, time_limit=args.time_limit)
+    extra = {"policy_step_share": res.policy_step_share, "rescues": res.rescues}
+    return PlanResult(res.solved, res.reason, res.paths, res.runtime_s, res.steps), extra
+
+
+# name -> callable(grid, starts, goals, args) -> PlanResult, or (PlanResult, extra PLAN.json fields)
+_RUNNERS: dict[str, Callable[..., PlanResult | tuple[PlanResult, dict]]] = {
+    "cbs": _centralized("cbs"),
+    "odrm": _centralized("odrm"),
+    "lacam": _centralized("lacam"),
+    "primal": _primal,
+    "primal+rescue": _primal_rescue,
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--map", required=True, help="MovingAI .map file")
+    p.add_argument("--scen", required=True, help="MovingAI .scen file")
+    p.add_argument("--agents", type=int, help="use the first N agents of the scenario (default: all)")
+    p.add_argument("--planner", required=True, choices=PLANNERS)
+    p.add_argument("--epsilon", type=float, default=1.0, help="ODrM* inflation, >= 1 (default 1: optimal)")
+    p.add_argument("--time-limit", type=float, default=DEFAULT_TIME_LIMIT_S, metavar="SECONDS",
+                   help=f"wall-clock limit of cbs/odrm/lacam, and of each LaCAM call of primal+rescue (default {DEFAULT_TIME_LIMIT_S:g})")
+    p.add_argument("--max-steps", type=int, help="episode cap of the learned policy (default: the paper's, 256 up to 80-sized worlds)")
+    p.add_argument("--stall-steps", type=int, default=DEFAULT_STALL_STEPS,
+                   help=f"primal+rescue: steps without a new agent on goal that start a rescue (default {DEFAULT_STALL_STEPS})")
+    p.add_argument("--model", help="model file of the learned policy (default: the shipped model)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the policy's world (random action order)")
+    p.add_argument("--out", required=True, help="PLAN.json to write")
+
+
+def _check_args(args) -> None:
+    if args.agents is not None and args.agents < 1:
+        raise InputError("--agents", f"must be at least 1, got {args.agents}")
+    if not args.time_limit > 0:
+        raise InputError("--time-limit", f"must be positive, got {args.time_limit:g}")
+    if not args.epsilon >= 1.0:
+        raise InputError("--epsilon", f"must be at least 1, got {args.epsilon:g}")
+    if args.stall_steps < 1:
+        raise InputError("--stall-steps", f"must be at least 1, got {args.stall_steps}")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise InputError("--max-steps", f"must be at least 1, got {args.max_steps}")
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(out_dir):
+        raise InputError("--out", f"directory {out_dir} does not exist")
+
+
+def solve(grid: np.ndarray, starts: list[Cell], goals: list[Cell], args) -> dict:
+    """The PLAN.json document (world-frame input, MovingAI-frame paths) of one run."""
+    result = _RUNNERS[args.planner](grid, starts, goals, args)
+    result, extra = result if isinstance(result, tuple) else (result, {})
+    doc = {
+        "planner": args.planner,
+        "solved": bool(result.solved),
+        "reason": None if result.solved else result.reason,
+        "runtime_s": float(result.runtime_s),
+        "sum_of_costs": None,
+        "makespan": None,
+    }
+    if result.solved:
+        validate_plan(grid, starts, goals, result.paths)
+        doc["sum_of_costs"] = int(sum_of_costs(result.paths, goals))
+        doc["makespan"] = int(makespan(result.paths, goals))
+    doc.update(extra)
+    h = grid.shape[0]
+    doc["paths"] = [[list(world_to_movingai(tuple(map(int, c)), h)) for c in p] for p in result.paths]
+    return doc
+
+
+def run(args: argparse.Namespace) -> int:
+    _check_args(args)
+    grid = read_map(args.map)
+    agents = read_scen(args.scen, grid, args.agents)
+    starts = [a.start for a in agents]
+    goals = [a.goal for a in agents]
+    doc = solve(grid, starts, goals, args)
+    tmp = args.out + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(doc, f)
+        f.write("\n")
+    os.replace(tmp, args.out)
+    if doc["solved"]:
+        summary = f"solved, sum of costs {doc['sum_of_costs']}, makespan {doc['makespan']}"
+    else:
+        summary = f"not solved ({doc['reason']})"
+    print(f"{args.planner}: {len(starts)} agents, {summary}, {doc['runtime_s']:.3f} s -> {args.out}")
+    return 0

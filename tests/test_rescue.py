@@ -1,0 +1,145 @@
+"""PRIMAL first, LaCAM for the laggards: trigger, execution in the world, bookkeeping.
+
+The policies here are real PrimalNets whose policy head is biased so that the
+greedy action is always the same one (STAY, or EAST): they make the stall and
+the no-stall cases certain without depending on the trained model's quality.
+"""
+
+import numpy as np
+import pytest
+import torch
+
+from primal.grid import EAST, STAY
+from primal.instances import random_instance
+from primal.plans import agent_cost, validate_plan
+from primal.policy.network import NetConfig, PrimalNet
+from primal.policy.rollout import PolicyRunner, run_episode
+from primal.planners.pibt import leader_first_order
+from primal.rescue import policy_step_share, run_with_rescue
+
+SMALL = NetConfig(conv1=8, conv2=16, hidden=32, lstm=16)
+
+
+def fixed_policy(action: int) -> PolicyRunner:
+    torch.manual_seed(0)
+    net = PrimalNet(SMALL)
+    with torch.no_grad():
+        net.policy.weight.zero_()
+        net.policy.bias.fill_(0.0)
+        net.policy.bias[action] = 5.0
+    return PolicyRunner(net)
+
+
+def check_bookkeeping(res, goals):
+    assert len(res.paths[0]) == res.steps + 1
+    assert res.policy_steps + sum(r["planned_steps"] for r in res.rescues) == res.steps
+    steps = [r["step"] for r in res.rescues]
+    assert steps == sorted(steps)
+    assert 0.0 <= res.policy_step_share <= 1.0
+
+
+def test_stalled_policy_is_rescued():
+    inst = random_instance(np.random.default_rng(4), 10, 0.2, 8)
+    off = sum(s != g for s, g in zip(inst.starts, inst.goals))
+    res = run_with_rescue(fixed_policy(STAY), inst.grid, inst.starts, inst.goals, max_steps=256, seed=1, stall_steps=5)
+    assert res.solved and res.reason is None and res.on_goal == 8
+    validate_plan(inst.grid, inst.starts, inst.goals, res.paths)
+    assert len(res.rescues) == 1
+    rescue = res.rescues[0]
+    assert rescue["step"] == 5 and rescue["agents_off_goal"] == off and rescue["reason"] is None
+    assert rescue["planned_steps"] == res.steps - 5 and rescue["runtime_s"] > 0
+    check_bookkeeping(res, inst.goals)
+    # Every agent's first five steps were the policy's; the rest, until its arrival, planned.
+    costs = [agent_cost(p, g) for p, g in zip(res.paths, inst.goals)]
+    assert res.policy_step_share == pytest.approx(sum(min(5, c) for c in costs) / sum(costs))
+
+
+def test_policy_that_solves_alone_is_never_rescued():
+    # Every goal lies on the east edge of its agent's row, so "always EAST" solves it.
+    grid = np.zeros((4, 6), dtype=bool)
+    starts = [(2, 0), (4, 1), (3, 2), (5, 3)]
+    goals = [(5, 0), (5, 1), (5, 2), (5, 3)]
+    runner = fixed_policy(EAST)
+    res = run_with_rescue(runner, grid, starts, goals, max_steps=20, seed=3, stall_steps=10)
+    assert res.solved and res.rescues == [] and res.policy_step_share == 1.0 and res.steps == 3
+    alone = run_episode(runner, grid, starts, goals, max_steps=20, seed=3)
+    assert alone.solved and alone.paths == res.paths  # one stepping loop for both
+
+
+def test_a_train_of_followers_executes_in_the_world():
+    # Four agents in a one-wide corridor, each heading four cells east: the plan
+    # moves them as a train, which the world executes only leader first.
+    grid = np.zeros((1, 8), dtype=bool)
+    starts = [(x, 0) for x in range(4)]
+    goals = [(x + 4, 0) for x in range(4)]
+    for seed in range(5):  # several random orders of the world, never used by planned steps
+        res = run_with_rescue(fixed_policy(STAY), grid, starts, goals, max_steps=50, seed=seed, stall_steps=1)
+        assert res.solved and res.steps == 5  # one policy step, then four planned ones
+        validate_plan(grid, starts, goals, res.paths)
+
+
+def test_step_cap_triggers_the_rescue():
+    inst = random_instance(np.random.default_rng(6), 10, 0.1, 6)
+    res = run_with_rescue(fixed_policy(STAY), inst.grid, inst.starts, inst.goals, max_steps=7, seed=0, stall_steps=100)
+    assert res.solved and [r["step"] for r in res.rescues] == [7] and res.policy_steps == 7
+    validate_plan(inst.grid, inst.starts, inst.goals, res.paths)
+
+
+def test_horizon_hands_back_to_the_policy():
+    inst = random_instance(np.random.default_rng(8), 10, 0.2, 8)
+    res = run_with_rescue(fixed_policy(STAY), inst.grid, inst.starts, inst.goals, max_steps=60, seed=2, stall_steps=3, horizon=2)
+    assert res.solved and len(res.rescues) >= 2
+    assert all(r["planned_steps"] <= 2 for r in res.rescues[:-1])
+    validate_plan(inst.grid, inst.starts, inst.goals, res.paths)
+    check_bookkeeping(res, inst.goals)
+
+
+def test_unsolvable_instance_reports_no_solution():
+    grid = np.zeros((1, 4), dtype=bool)
+    res = run_with_rescue(fixed_policy(STAY), grid, [(0, 0), (1, 0)], [(1, 0), (0, 0)], max_steps=50, stall_steps=2)
+    assert not res.solved and res.reason == "no_solution" and res.steps == 2
+    assert res.rescues[0]["reason"] == "no_solution" and res.rescues[0]["planned_steps"] == 0
+
+
+def test_leader_first_order_and_rotations():
+    before = [(0, 0), (1, 0), (2, 0), (5, 5)]
+    after = [(1, 0), (2, 0), (3, 0), (5, 5)]
+    order = leader_first_order(before, after)
+    assert order.index(2) < order.index(1) < order.index(0)
+    assert leader_first_order([(0, 0), (1, 0), (1, 1), (0, 1)], [(1, 0), (1, 1), (0, 1), (0, 0)]) is None
+
+
+def test_policy_step_share_counts_until_final_arrival():
+    goals = [(2, 0), (0, 1)]
+    paths = [[(0, 0), (1, 0), (2, 0), (2, 0)], [(0, 1), (1, 1), (0, 1), (0, 1)]]
+    # Agent 0 arrives at t=2, agent 1 leaves its goal and is back at t=2: 4 agent-steps.
+    assert policy_step_share(paths, goals, [True, False, False]) == pytest.approx(2 / 4)
+    assert policy_step_share([[(2, 0)]], [(2, 0)], []) == 1.0
+
+
+@pytest.mark.parametrize("planner", ["lacam", "primal+rescue"])
+def test_primal_solve_writes_the_plan(tmp_path, planner):
+    import json
+
+    from primal.cli import main
+    from primal.grid import movingai_to_world
+    from primal.movingai import write_map, write_scen
+    from primal.policy.model_io import save_model
+
+    inst = random_instance(np.random.default_rng(9), 12, 0.2, 10)
+    write_map(tmp_path / "m.map", inst.grid)
+    write_scen(tmp_path / "m.scen", "m.map", inst.grid, inst.starts, inst.goals)
+    save_model(tmp_path / "stay.safetensors", fixed_policy(STAY).net)
+    out = tmp_path / "PLAN.json"
+    rc = main(["solve", "--map", str(tmp_path / "m.map"), "--scen", str(tmp_path / "m.scen"), "--planner", planner,
+               "--model", str(tmp_path / "stay.safetensors"), "--stall-steps", "4", "--time-limit", "20", "--out", str(out)])
+    assert rc == 0
+    doc = json.loads(out.read_text())
+    assert doc["planner"] == planner and doc["solved"]
+    h = inst.grid.shape[0]
+    paths = [[movingai_to_world(tuple(c), h) for c in p] for p in doc["paths"]]
+    validate_plan(inst.grid, inst.starts, inst.goals, paths)
+    if planner == "primal+rescue":
+        assert [r["step"] for r in doc["rescues"]] == [4] and 0.0 < doc["policy_step_share"] < 1.0
+    else:
+        assert "rescues" not in doc and "policy_step_share" not in doc
