@@ -21,5 +21,8 @@ setup(
     maintainer_email="primal-fleet@example.org",
     description="PRIMAL fleet planning nodes: a per-robot planner and a batched fleet planner that run the learned policy on fleet state.",
     license="BSD-3-Clause",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": [
+        "planner_node = primal_planner.planner_node:main",
+        "fleet_planner_node = primal_planner.fleet_planner_node:main",
+    ]},
 )

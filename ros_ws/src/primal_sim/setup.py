@@ -21,5 +21,9 @@ setup(
     maintainer_email="primal-fleet@example.org",
     description="PRIMAL fleet simulation and bring-up: the grid simulator node, the AGV bridge, an emulated AGV and Rerun visualisation.",
     license="BSD-3-Clause",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": [
+        "sim_node = primal_sim.sim_node:main",
+        "fleet_bringup = primal_sim.bringup:main",
+        "fleet_viz = primal_sim.fleet_viz:main",
+    ]},
 )

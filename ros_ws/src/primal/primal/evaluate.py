@@ -66,7 +66,7 @@ def cell_instances(cell: Cell, count: int, seed: int):
 
 
 class PlannerSpec:
-    """A planner named on the command line: ``primal``, ``primal-sample``, ``cbs``, ``odrm:E``, ``lacam``..."""
+    """A planner named on the command line: ``primal``, ``primal-sample``, ``cbs``, ``odrm:E``, ``lacam``, ``prioritized``."""
 
     def __init__(self, name: str, model: str | None, time_limits: dict[str, float], seed: int):
         self.name = name
@@ -82,8 +82,8 @@ class PlannerSpec:
                 self.epsilon = float(arg or 1.0)
             except ValueError:
                 raise InputError("--planners", f"{name!r}: odrm takes an inflation, e.g. odrm:1.5") from None
-        elif base not in ("cbs", "prioritized"):
-            raise InputError("--planners", f"unknown planner {name!r} (primal, primal-sample, cbs, odrm:E, prioritized)")
+        elif base not in ("cbs", "prioritized", "lacam"):
+            raise InputError("--planners", f"unknown planner {name!r} (primal, primal-sample, cbs, odrm:E, lacam, prioritized)")
         self.time_limit = time_limits.get(base, 60.0)
 
     def run(self, inst, k: int) -> dict:
@@ -95,9 +95,9 @@ class PlannerSpec:
             paths, solved = res.paths, res.solved
             out = {"solved": solved, "steps": res.steps, "on_goal": res.on_goal}
         else:
-            from .planners import cbs, odrm, prioritized
+            from .planners import cbs, lacam, odrm, prioritized
 
-            module = {"cbs": cbs, "odrm": odrm, "prioritized": prioritized}[self.base]
+            module = {"cbs": cbs, "odrm": odrm, "prioritized": prioritized, "lacam": lacam}[self.base]
             kwargs = {"epsilon": self.epsilon} if self.base == "odrm" else {}
             res = module.plan(inst.grid, inst.starts, inst.goals, time_limit=self.time_limit, **kwargs)
             paths, solved = res.paths, res.solved
@@ -233,7 +233,7 @@ def plot_study(doc: dict, path: str | os.PathLike) -> None:
 
 def add_arguments(p) -> None:
     p.add_argument("--cells", default="quick", help="'quick' (CI subset), 'paper' (the whole study) or SIZE:DENSITY:N[,N...];... (default: quick)")
-    p.add_argument("--planners", default="primal,odrm:10", help="comma-separated: primal, primal-sample, cbs, odrm:E, prioritized (default: primal,odrm:10)")
+    p.add_argument("--planners", default="primal,odrm:10", help="comma-separated: primal, primal-sample, cbs, odrm:E, lacam, prioritized (default: primal,odrm:10)")
     p.add_argument("--instances", type=int, default=20, help="instances per cell (default 20)")
     p.add_argument("--model", help="model file (default: the shipped model)")
     p.add_argument("--seed", type=int, default=0, help="seed of the instances and of sampled decisions")
@@ -252,7 +252,7 @@ def run(args) -> int:
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
     doc = run_study(
         cells, planners, args.instances, args.out, model=args.model, seed=args.seed,
-        time_limits={"cbs": args.cbs_time_limit, "odrm": args.odrm_time_limit, "prioritized": args.odrm_time_limit},
+        time_limits={"cbs": args.cbs_time_limit, "odrm": args.odrm_time_limit, "prioritized": args.odrm_time_limit, "lacam": args.odrm_time_limit},
         resume=args.resume, progress=not args.no_progress,
     )
     print_table(doc)

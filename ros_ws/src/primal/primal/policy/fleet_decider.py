@@ -12,12 +12,15 @@ from __future__ import annotations
 
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..grid import Cell
 from ..observation import ObservationBuilder
-from .rollout import PolicyRunner
+
+if TYPE_CHECKING:  # torch stays out of processes that only use the message types (the sim node)
+    from .rollout import PolicyRunner
 
 
 @dataclass(frozen=True)
@@ -108,7 +111,8 @@ class FleetDecider:
 
         mine = [i for i, rid in enumerate(ids) if controlled is None or rid in controlled]
         keys = [ids[i] for i in mine]
-        gone = [rid for rid in self._goals if rid not in set(keys)]
+        present = set(keys)
+        gone = [rid for rid in self._goals if rid not in present]
         changed = [rid for i, rid in zip(mine, keys) if rid in self._goals and self._goals[rid] != goals[i]]
         self.runner.reset(gone + changed)
         for rid in gone:
@@ -120,3 +124,18 @@ class FleetDecider:
         maps, vectors = self.builder.build(np.array(cells).reshape(-1, 2), np.array(goals).reshape(-1, 2), agents=mine)
         actions, probs = self.runner.decide(keys, maps, vectors, step=step)
         return [Decision(rid, step + 1, int(a), p) for rid, a, p in zip(keys, actions, probs)], warnings
+
+
+def run_fleet(decider: FleetDecider, sim, max_steps: int, stop_when_solved: bool = True) -> dict:
+    """The ROS scene without ROS: ``decider`` plans every robot of ``sim`` (a started or fresh
+    :class:`primal.fleet.FleetSim`) step by step, as the sim node and planner nodes do when every
+    move arrives in time; returns the summary.  Tests compare the nodes' event logs with this run."""
+    decider.set_map(sim.grid)
+    sim.start()
+    while sim.step < max_steps and not (stop_when_solved and sim.solved()):
+        views = [RobotView(r.robot_id, r.cell, r.goal) for r in sim.state()]
+        decisions, _ = decider.decide(sim.step, views)
+        for d in decisions:
+            sim.submit_move(d.robot_id, d.step, d.action)
+        sim.advance()
+    return sim.summary()

@@ -1,0 +1,429 @@
+"""The fleet authority, ROS-free: robots by id, move acceptance, step resolution, event log, summary.
+
+:class:`FleetSim` is what the sim node (``primal_sim sim_node``) runs; the
+node only turns messages into calls and results into messages, so tests (and
+property-based safety tests) drive this class directly.
+
+Step numbering: ``step`` is the last resolved fleet step; step 0 is the
+starting cells.  After the state of step ``k`` is out, robots send moves for
+step ``k + 1``; :meth:`FleetSim.advance` resolves that step with
+:class:`primal.world.GridWorld` (actions executed one by one in a random
+order from a seeded generator, a failed move stays), so two robots never
+share a cell and never swap.  A robot with no accepted move stays.
+
+A robot added after state ``k`` is out appears first in state ``k + 1``; it
+stays during step ``k + 1`` and no move is expected from it for that step.
+
+Every cell is in the world frame, which is the ROS map frame (``GridCell``).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .grid import ACTION_NAMES, NUM_ACTIONS, STAY, Cell
+from .movingai import read_scen
+from .world import GridWorld
+from .yamlfile import read_yaml
+
+# primal_msgs/RobotState constants (tests/test_fleet.py checks they agree).
+KIND_SIMULATED, KIND_PHYSICAL = 0, 1
+KIND_NAMES = ("simulated", "physical")
+STATUS_IDLE, STATUS_MOVING, STATUS_ON_GOAL, STATUS_STALLED, STATUS_LOST, STATUS_STALE, STATUS_RESCUE = range(7)
+STATUS_NAMES = ("idle", "moving", "on_goal", "stalled", "lost", "stale", "rescue")
+
+# A robot id is one token of a ROS name (it names the topic /<robot_id>/move).
+_ROBOT_ID = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
+
+
+def check_robot_id(robot_id) -> str:
+    if not isinstance(robot_id, str) or not _ROBOT_ID.fullmatch(robot_id) or "__" in robot_id:
+        raise InputError(
+            f"robot id {robot_id!r}",
+            "must be a letter then up to 63 letters, digits or single underscores (it names a ROS topic)",
+        )
+    return robot_id
+
+
+def cell_dict(cell: Cell) -> dict:
+    """A cell as ``{"x", "y"}``, the JSON form of ``primal_msgs/GridCell``."""
+    return {"x": int(cell[0]), "y": int(cell[1])}
+
+
+def parse_cell(value, where: str) -> Cell:
+    """``{"x": 1, "y": 2}`` or ``[1, 2]`` -> ``(1, 2)``; anything else is an InputError naming ``where``."""
+    if isinstance(value, dict):
+        if set(value) != {"x", "y"}:
+            raise InputError(where, f"a cell needs exactly the keys x and y, got {sorted(value)}")
+        value = (value["x"], value["y"])
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise InputError(where, f"a cell is {{x: X, y: Y}} or [X, Y], got {value!r}")
+    if not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in value):
+        raise InputError(where, f"cell coordinates must be integers, got {value!r}")
+    return (int(value[0]), int(value[1]))
+
+
+def parse_kind(value, where: str) -> int:
+    if isinstance(value, str) and value in KIND_NAMES:
+        return KIND_NAMES.index(value)
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool) and 0 <= value < len(KIND_NAMES):
+        return int(value)
+    raise InputError(where, f"kind must be one of {KIND_NAMES} (or 0/1), got {value!r}")
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """A robot to spawn."""
+
+    robot_id: str
+    cell: Cell
+    goal: Cell
+    kind: int = KIND_SIMULATED
+
+
+def scen_robot_ids(count: int, prefix: str = "robot_") -> list[str]:
+    """The ids given to the agents of a ``.scen`` file, in file order."""
+    return [f"{prefix}{i}" for i in range(count)]
+
+
+def robots_from_scen(path, grid: np.ndarray, agents: int | None = None, prefix: str = "robot_") -> list[RobotSpec]:
+    """The first ``agents`` agents of a MovingAI ``.scen`` (all by default), named ``<prefix><i>``."""
+    entries = read_scen(path, grid, agents)
+    ids = scen_robot_ids(len(entries), prefix)
+    return [RobotSpec(rid, e.start, e.goal) for rid, e in zip(ids, entries)]
+
+
+def read_fleet_yaml(path) -> list[RobotSpec]:
+    """A fleet file: ``robots:`` a list of ``{robot_id, kind, cell, goal}`` (cells ``{x, y}`` or ``[x, y]``,
+    in the ROS map frame; ``kind`` simulated (default) or physical)."""
+    path = os.fspath(path)
+    doc = read_yaml(path)
+    if not isinstance(doc, dict) or not isinstance(doc.get("robots"), list):
+        raise InputError(path, "a fleet file is a mapping with a 'robots' list")
+    specs = []
+    for i, entry in enumerate(doc["robots"]):
+        where = f"{path}: robots[{i}]"
+        if not isinstance(entry, dict):
+            raise InputError(where, f"expected a mapping, got {entry!r}")
+        unknown = set(entry) - {"robot_id", "kind", "cell", "goal"}
+        if unknown:
+            raise InputError(where, f"unknown keys {sorted(unknown)}")
+        for key in ("robot_id", "cell", "goal"):
+            if key not in entry:
+                raise InputError(where, f"missing {key!r}")
+        try:
+            rid = check_robot_id(entry["robot_id"])
+        except InputError as e:
+            raise InputError(where, str(e)) from None
+        specs.append(RobotSpec(
+            rid,
+            parse_cell(entry["cell"], f"{where}.cell"),
+            parse_cell(entry["goal"], f"{where}.goal"),
+            parse_kind(entry.get("kind", "simulated"), f"{where}.kind"),
+        ))
+    return specs
+
+
+@dataclass
+class Robot:
+    """What the fleet knows about one robot (the fields of ``primal_msgs/RobotState``, and a few counters)."""
+
+    robot_id: str
+    kind: int
+    cell: Cell
+    goal: Cell
+    since_step: int  # the first fleet state it appears in
+    status: int = STATUS_IDLE
+    last_action: int = STAY
+    last_move_failed: bool = False
+    steps_on_goal: int = 0
+    last_update_step: int = 0
+    planner: str = "none"
+    moves: int = 0  # executed moves
+    failed_moves: int = 0
+    missing_moves: int = 0  # steps it was expected to move for and sent nothing
+    reached_goal_step: int | None = None  # on its goal since this step (None: not on it)
+
+    def update_status(self) -> None:
+        if self.cell == self.goal:
+            self.status = STATUS_ON_GOAL
+        elif self.last_move_failed:
+            self.status = STATUS_STALLED
+        elif self.last_action != STAY:
+            self.status = STATUS_MOVING
+        else:
+            self.status = STATUS_IDLE
+
+
+@dataclass(frozen=True)
+class Move:
+    action: int
+    source: str
+
+
+class FleetSim:
+    """Robots on one static grid, stepped by the paper's rule from the moves they send."""
+
+    def __init__(self, grid: np.ndarray, seed: int | None = None):
+        self.grid = np.asarray(grid, dtype=bool)
+        self.seed = seed
+        self.world = GridWorld(self.grid, [], [], rng=np.random.default_rng(seed))
+        self._ids: list[str] = []  # world agent index -> robot id
+        self.robots: dict[str, Robot] = {}
+        self.step = 0
+        self.started = False
+        self._moves: dict[str, Move] = {}  # accepted moves for step self.step + 1
+        self._expected_count: int | None = None  # len(self.expected()), cached
+        self._events: list[dict] = []
+        self.rejected_moves = 0
+
+    # --- robots ------------------------------------------------------------------
+    @property
+    def robot_ids(self) -> list[str]:
+        return list(self._ids)
+
+    def _check_cell(self, cell, where: str, what: str) -> Cell:
+        cell = parse_cell(cell, where)
+        h, w = self.grid.shape
+        if not (0 <= cell[0] < w and 0 <= cell[1] < h):
+            raise InputError(where, f"{what} {cell} is outside the {w}x{h} map")
+        if self.grid[cell[1], cell[0]]:
+            raise InputError(where, f"{what} {cell} is an obstacle")
+        return cell
+
+    def _check_goal(self, robot_id: str, goal) -> Cell:
+        goal = self._check_cell(goal, robot_id, "goal")
+        for other in self.robots.values():
+            if other.robot_id != robot_id and other.goal == goal:
+                raise InputError(robot_id, f"goal {goal} is already robot {other.robot_id}'s goal")
+        return goal
+
+    def _robot(self, robot_id) -> Robot:
+        robot = self.robots.get(robot_id) if isinstance(robot_id, str) else None
+        if robot is None:
+            raise InputError(f"robot {robot_id!r}", "no such robot")
+        return robot
+
+    def add_robot(self, robot_id: str, cell, goal, kind: int = KIND_SIMULATED) -> Robot:
+        """Place a new robot on a free, unoccupied cell with a goal nobody else has."""
+        check_robot_id(robot_id)
+        if robot_id in self.robots:
+            raise InputError(robot_id, "a robot with this id is already in the fleet")
+        kind = parse_kind(kind, f"{robot_id}: kind")
+        cell = self._check_cell(cell, robot_id, "cell")
+        for other in self.robots.values():
+            if other.cell == cell:
+                raise InputError(robot_id, f"cell {cell} is occupied by robot {other.robot_id}")
+        goal = self._check_goal(robot_id, goal)
+        self.world.add_agent(cell, goal)
+        self._ids.append(robot_id)
+        self._expected_count = None
+        robot = Robot(robot_id, kind, cell, goal, since_step=self.step + 1 if self.started else self.step,
+                      last_update_step=self.step)
+        if cell == goal:
+            robot.reached_goal_step = robot.since_step
+        robot.update_status()
+        self.robots[robot_id] = robot
+        self._events.append({"event": "add_robot", "step": self.step, "robot_id": robot_id,
+                             "kind": KIND_NAMES[kind], "cell": cell_dict(cell), "goal": cell_dict(goal)})
+        return robot
+
+    def remove_robot(self, robot_id: str) -> Robot:
+        robot = self._robot(robot_id)
+        i = self._ids.index(robot_id)
+        self.world.remove_agent(i)
+        del self._ids[i]
+        del self.robots[robot_id]
+        self._moves.pop(robot_id, None)
+        self._expected_count = None
+        self._events.append({"event": "remove_robot", "step": self.step, "robot_id": robot_id,
+                             "cell": cell_dict(robot.cell)})
+        return robot
+
+    def set_goal(self, robot_id: str, goal) -> Robot:
+        robot = self._robot(robot_id)
+        goal = self._check_goal(robot_id, goal)
+        robot.goal = goal
+        self.world.goals[self._ids.index(robot_id)] = goal
+        robot.reached_goal_step = self.step if robot.cell == goal else None
+        robot.steps_on_goal = 0
+        robot.update_status()
+        self._events.append({"event": "set_goal", "step": self.step, "robot_id": robot_id, "goal": cell_dict(goal)})
+        return robot
+
+    # --- stepping --------------------------------------------------------------------
+    def start(self) -> None:
+        """Step 0's state is out: from now on moves for step 1 are accepted."""
+        if self.started:
+            return
+        self.started = True
+        self._expected_count = None
+        self._events.append({"event": "start", "step": self.step,
+                             "robots": [self._robot_record(r) for r in self.state()]})
+
+    def expected(self) -> list[str]:
+        """Robots that were in the last state sent out, i.e. that should send a move for ``step + 1``."""
+        return [rid for rid in self._ids if self.robots[rid].since_step <= self.step]
+
+    def waiting_for(self) -> list[str]:
+        """Expected robots whose move for ``step + 1`` has not arrived."""
+        return [rid for rid in self.expected() if rid not in self._moves] if self.missing_count() else []
+
+    def missing_count(self) -> int:
+        """How many expected robots have not sent their move for ``step + 1`` (constant time: the sim
+        asks after every move)."""
+        if self._expected_count is None:
+            self._expected_count = len(self.expected())
+        # Moves are accepted only from expected robots, so every accepted move is one of theirs.
+        return self._expected_count - len(self._moves)
+
+    def submit_move(self, robot_id: str, step: int, action: int, source: str = "primal",
+                    topic_robot_id: str | None = None) -> None:
+        """Accept one robot's move for ``step``; raises InputError (and logs a rejection event) otherwise.
+
+        ``topic_robot_id`` is the robot whose topic the move came in on, when
+        that is known; it must name the same robot as the message.
+        """
+        try:
+            self._check_move(robot_id, step, action, topic_robot_id)
+        except InputError as e:
+            self.rejected_moves += 1
+            self._events.append({"event": "rejected_move", "step": self.step, "robot_id": str(robot_id),
+                                 "move_step": int(step) if isinstance(step, (int, np.integer)) else None,
+                                 "action": int(action) if isinstance(action, (int, np.integer)) else None,
+                                 "reason": e.what})
+            raise
+        self._moves[robot_id] = Move(int(action), str(source))
+
+    def _check_move(self, robot_id, step, action, topic_robot_id) -> None:
+        name = topic_robot_id if topic_robot_id is not None else robot_id
+        where = f"move from {name!r}"
+        if topic_robot_id is not None and robot_id != topic_robot_id:
+            raise InputError(where, f"message names robot {robot_id!r}, not the topic's robot")
+        if robot_id not in self.robots:
+            raise InputError(where, "no such robot")
+        if not self.started:
+            raise InputError(where, "the fleet has not started")
+        if step != self.step + 1:
+            raise InputError(where, f"is for step {step}, the fleet is at step {self.step} (expects {self.step + 1})")
+        if self.robots[robot_id].since_step > self.step:
+            raise InputError(where, f"robot joined after step {self.step}: its first move is for step {self.step + 2}")
+        if not isinstance(action, (int, np.integer)) or not 0 <= action < NUM_ACTIONS:
+            raise InputError(where, f"action {action!r} is not in 0..{NUM_ACTIONS - 1}")
+        if robot_id in self._moves:
+            first = ACTION_NAMES[self._moves[robot_id].action]
+            raise InputError(where, f"second move for step {step} ignored (the first, {first}, stands)")
+
+    def advance(self) -> dict:
+        """Resolve step ``step + 1`` from the accepted moves (a missing move is STAY); returns its event record."""
+        if not self.started:
+            self.start()
+        expected = set(self.expected())
+        actions = np.array([self._moves[rid].action if rid in self._moves else STAY for rid in self._ids],
+                           dtype=np.int64)
+        before = [self.robots[rid].cell for rid in self._ids]
+        result = self.world.step(actions)
+        self.step += 1
+        records = []
+        for i, rid in enumerate(self._ids):
+            robot = self.robots[rid]
+            move = self._moves.get(rid)
+            robot.cell = (int(self.world.positions[i, 0]), int(self.world.positions[i, 1]))
+            robot.last_action = int(result.executed[i])
+            robot.last_move_failed = bool(result.failed[i])
+            robot.last_update_step = self.step
+            if move is not None:
+                robot.planner = move.source
+                status = "accepted"
+            elif rid in expected:
+                robot.missing_moves += 1
+                status = "missing"
+            else:
+                status = "joining"
+            robot.moves += int(result.executed[i] != STAY)
+            robot.failed_moves += int(result.failed[i])
+            if robot.cell == robot.goal:
+                robot.steps_on_goal += 1
+                if robot.reached_goal_step is None:
+                    robot.reached_goal_step = self.step
+            else:
+                robot.steps_on_goal = 0
+                robot.reached_goal_step = None
+            robot.update_status()
+            records.append({"robot_id": rid, "from": cell_dict(before[i]), "to": cell_dict(robot.cell),
+                            "action": int(actions[i]), "executed": robot.last_action,
+                            "failed": robot.last_move_failed, "move": status})
+        self._check_safety(before)
+        self._moves.clear()
+        self._expected_count = None
+        event = {"event": "step", "step": self.step, "order": [self._ids[i] for i in result.order],
+                 "robots": records, "solved": self.solved()}
+        self._events.append(event)
+        return event
+
+    def _check_safety(self, before: Sequence[Cell]) -> None:
+        # GridWorld's sequential rule guarantees both; a broken guarantee must stop the fleet, not move it.
+        after = [self.robots[rid].cell for rid in self._ids]
+        if len(set(after)) != len(after):
+            raise RuntimeError(f"step {self.step}: two robots share a cell")
+        where_before = {c: i for i, c in enumerate(before)}
+        for i, c in enumerate(after):
+            j = where_before.get(c)
+            if j is not None and j != i and after[j] == before[i]:
+                raise RuntimeError(f"step {self.step}: robots {self._ids[i]} and {self._ids[j]} swapped")
+
+    # --- reading out -------------------------------------------------------------------
+    def solved(self) -> bool:
+        """Every robot on its goal (a fleet with no robots is not solved: it has nothing to do yet)."""
+        return bool(self.robots) and all(r.cell == r.goal for r in self.robots.values())
+
+    def state(self) -> list[Robot]:
+        """The robots in the fleet state of the current step (not those joining with the next), in the
+        order they joined."""
+        return [self.robots[rid] for rid in self._ids if self.robots[rid].since_step <= self.step]
+
+    def pop_events(self) -> list[dict]:
+        """Events since the last call (start, step, add/remove/set_goal, rejected moves), oldest first."""
+        events, self._events = self._events, []
+        return events
+
+    @staticmethod
+    def _robot_record(r: Robot) -> dict:
+        return {"robot_id": r.robot_id, "kind": KIND_NAMES[r.kind], "cell": cell_dict(r.cell),
+                "goal": cell_dict(r.goal)}
+
+    def summary(self, **extra) -> dict:
+        """The episode summary: solved, steps, the robots' final cells and goals, and counters."""
+        robots = []
+        for r in (self.robots[rid] for rid in self._ids):
+            rec = self._robot_record(r)
+            rec.update(status=STATUS_NAMES[r.status], on_goal=r.cell == r.goal,
+                       reached_goal_step=r.reached_goal_step, moves=r.moves, failed_moves=r.failed_moves,
+                       missing_moves=r.missing_moves, planner=r.planner)
+            robots.append(rec)
+        costs = [r["reached_goal_step"] for r in robots]
+        solved = self.solved()
+        out = {
+            "solved": solved,
+            "steps": self.step,
+            "seed": self.seed,
+            "on_goal": sum(r["on_goal"] for r in robots),
+            "num_robots": len(robots),
+            # MAPF costs, counting from step 0 even for robots that joined later.
+            "makespan": max(costs, default=0) if solved else None,
+            "sum_of_costs": sum(costs) if solved else None,
+            "moves": sum(r["moves"] for r in robots),
+            "failed_moves": sum(r["failed_moves"] for r in robots),
+            "missing_moves": sum(r["missing_moves"] for r in robots),
+            "rejected_moves": self.rejected_moves,
+            "robots": robots,
+        }
+        out.update(extra)
+        return out
+

@@ -1,0 +1,10 @@
+# fleet_planner_node parameters, with their defaults. Use with
+#   fleet_planner_node --ros-args --params-file config/fleet_planner.yaml
+/**:
+  ros__parameters:
+    robot_ids: all        # every robot in fleet/state, following joins and leaves; or a list: [robot_0, robot_1]
+    model_path: ""        # model file (.safetensors); empty: the shipped model (models/primal.safetensors or $PRIMAL_MODEL)
+    distance_cap: 0.0     # goal distance cap of the observation; 0: the model's
+    decision_mode: ""     # greedy or sample; empty: the model's metadata, else greedy
+    seed: 0               # seed of sampled decisions (drawn per robot and step, as planner_node does)
+    torch_threads: 1      # torch CPU threads; 0: torch's default

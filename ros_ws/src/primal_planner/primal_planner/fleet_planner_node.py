@@ -1,0 +1,64 @@
+"""``fleet_planner_node``: the PRIMAL policy for many robots in one process, batched.
+
+Same topics and the same decisions as one ``planner_node`` per robot (the
+same :class:`primal.policy.fleet_decider.FleetDecider` code), with one
+network call per fleet step for all its robots.
+
+Parameter ``robot_ids``: a list of robot ids, or ``all`` (the default): every
+robot in ``fleet/state``, following robots that join and leave.
+
+    ros2 run primal_planner fleet_planner_node --ros-args -p robot_ids:="[robot_0, robot_1]"
+"""
+
+from __future__ import annotations
+
+import sys
+
+from rcl_interfaces.msg import ParameterDescriptor
+
+from primal.errors import InputError
+from primal.fleet import check_robot_id
+
+from .interface import run_node
+from .policy_node import PolicyPlannerNode
+
+
+class FleetPlannerNode(PolicyPlannerNode):
+    def __init__(self, **kwargs):
+        super().__init__("fleet_planner_node", **kwargs)
+
+    def setup_robots(self) -> None:
+        # Dynamic typing so that both `robot_ids:=all` (a string) and a list are accepted.
+        self.declare_parameter("robot_ids", "all", ParameterDescriptor(
+            description="robot ids to plan for (a list, or 'all' robots in fleet/state)",
+            read_only=True, dynamic_typing=True))
+        value = self.get_parameter("robot_ids").value
+        if isinstance(value, str):
+            value = [v.strip() for v in value.split(",") if v.strip()]
+        if not isinstance(value, (list, tuple)) or not value or not all(isinstance(v, str) for v in value):
+            raise InputError("robot_ids", f"must be 'all' or a non-empty list of robot ids, got {value!r}")
+        if list(value) == ["all"]:
+            self.robot_ids = None
+            self.get_logger().info("planning for every robot in the fleet state")
+        else:
+            if len(set(value)) != len(value):
+                raise InputError("robot_ids", "lists a robot twice")
+            self.robot_ids = frozenset(check_robot_id(v) for v in value)
+            for rid in value:
+                self.publisher(rid)
+            self.get_logger().info(f"planning for {len(value)} robots")
+
+    def controlled(self, robots):
+        if self.robot_ids is not None:
+            return self.robot_ids
+        present = {r.robot_id for r in robots}
+        self.drop_publishers(present)
+        return present
+
+
+def main(args=None) -> int:
+    return run_node(FleetPlannerNode, "fleet_planner_node", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,134 @@
+"""The fleet's ROS contract in one place: topic and service names, QoS, and message conversions.
+
+Names are relative, so a whole scene (sim and planners) can run under one
+namespace, and remaps apply:
+
+- ``map`` (nav_msgs/OccupancyGrid): reliable, transient local, depth 1, like
+  Nav2's map_server, so a planner that joins late still gets it.
+- ``fleet/state`` (primal_msgs/FleetState): reliable, volatile, depth 10,
+  one message per fleet step.
+- ``<robot_id>/move`` (primal_msgs/GridMove): reliable, volatile, depth 10.
+- services ``fleet/add_robot``, ``fleet/remove_robot``, ``fleet/set_goal``.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+
+import numpy as np
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from primal.occupancy import grid_from_occupancy, occupancy_values
+from primal.policy.fleet_decider import Decision, RobotView
+
+MAP_TOPIC = "map"
+STATE_TOPIC = "fleet/state"
+ADD_ROBOT_SERVICE = "fleet/add_robot"
+REMOVE_ROBOT_SERVICE = "fleet/remove_robot"
+SET_GOAL_SERVICE = "fleet/set_goal"
+FRAME_ID = "map"
+
+MAP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+MOVE_QOS = STATE_QOS
+# No QoS-event handlers on the per-robot move topics: each one is an entity the executor adds to its
+# wait set on every wake-up, and with 1024 robots that cost most of a step (measured).
+MOVE_PUB_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+MOVE_SUB_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
+
+
+def move_topic(robot_id: str) -> str:
+    return f"{robot_id}/move"
+
+
+def grid_to_map_msg(grid: np.ndarray, resolution: float = 1.0, origin=(0.0, 0.0, 0.0), stamp=None):
+    """An OccupancyGrid of the bool grid: 100 blocked, 0 free, cell (x, y) at data[y * width + x]."""
+    from nav_msgs.msg import OccupancyGrid
+
+    msg = OccupancyGrid()
+    msg.header.frame_id = FRAME_ID
+    if stamp is not None:
+        msg.header.stamp = stamp
+    h, w = grid.shape
+    msg.info.width, msg.info.height = int(w), int(h)
+    msg.info.resolution = float(resolution)
+    msg.info.origin.position.x, msg.info.origin.position.y = float(origin[0]), float(origin[1])
+    msg.info.origin.orientation.z = math.sin(origin[2] / 2.0)
+    msg.info.origin.orientation.w = math.cos(origin[2] / 2.0)
+    msg.data = array.array("b", occupancy_values(grid).tobytes())
+    return msg
+
+
+def map_msg_to_grid(msg) -> np.ndarray:
+    """The bool grid of an OccupancyGrid (only cells known free, value 0, are free); InputError if malformed."""
+    return grid_from_occupancy(msg.data, int(msg.info.width), int(msg.info.height), where="map")
+
+
+def robot_views(msg) -> list[RobotView]:
+    """The robots of a FleetState as the decider reads them."""
+    return [RobotView(r.robot_id, (int(r.cell.x), int(r.cell.y)), (int(r.goal.x), int(r.goal.y))) for r in msg.robots]
+
+
+def move_msg(decision: Decision, stamp, source: str = "primal"):
+    from primal_msgs.msg import GridMove
+
+    msg = GridMove()
+    msg.header.stamp = stamp
+    msg.header.frame_id = FRAME_ID
+    msg.robot_id = decision.robot_id
+    msg.step = int(decision.step)
+    msg.action = int(decision.action)
+    msg.probabilities = [float(p) for p in decision.probabilities]
+    msg.source = source
+    return msg
+
+
+def run_node(make_node, name: str, args=None) -> int:
+    """ros2/demos-style main: init, build the node, spin, clean shutdown; returns the exit status.
+
+    ``make_node()`` may raise InputError (a bad parameter, map or model) or
+    rclpy's parameter and name errors: logged in one line, exit status 2.  A
+    node with a ``finished`` future spins until it completes (the sim ends its
+    episode so); one with an ``on_exit`` method has it called before it is
+    destroyed.
+    """
+    import rclpy
+    from rclpy.exceptions import NameValidationException, ParameterException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    from primal.errors import InputError
+
+    rclpy.init(args=args)
+    node = None
+    executor = None
+    rc = 0
+    try:
+        node = make_node()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        finished = getattr(node, "finished", None)
+        if finished is not None:
+            executor.spin_until_future_complete(finished)
+        else:
+            executor.spin()
+    except (InputError, ParameterException, NameValidationException) as e:
+        rclpy.logging.get_logger(name).error(" ".join(str(e).split()))
+        rc = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            on_exit = getattr(node, "on_exit", None)
+            if on_exit is not None:
+                on_exit()
+            if executor is not None:
+                executor.remove_node(node)
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.try_shutdown()
+    return rc

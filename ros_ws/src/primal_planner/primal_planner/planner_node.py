@@ -1,0 +1,42 @@
+"""``planner_node``: the PRIMAL policy for one robot, as on a real robot.
+
+Subscribes ``map`` and ``fleet/state``; on each new fleet step k in which its
+robot is present it publishes ``<robot_id>/move`` for step k + 1.
+
+    ros2 run primal_planner planner_node --ros-args -p robot_id:=robot_0
+"""
+
+from __future__ import annotations
+
+import sys
+
+from primal.errors import InputError
+from primal.fleet import check_robot_id
+
+from .interface import run_node
+from .policy_node import PolicyPlannerNode, read_only
+
+
+class PlannerNode(PolicyPlannerNode):
+    def __init__(self, **kwargs):
+        super().__init__("planner_node", **kwargs)
+
+    def setup_robots(self) -> None:
+        self.declare_parameter("robot_id", "", read_only("the robot this planner decides for (required)"))
+        robot_id = self.get_parameter("robot_id").value
+        if not robot_id:
+            raise InputError("robot_id", "parameter is required (-p robot_id:=<id>)")
+        self.robot_id = check_robot_id(robot_id)
+        self.publisher(self.robot_id)
+        self.get_logger().info(f"planning for {self.robot_id}")
+
+    def controlled(self, robots):
+        return (self.robot_id,)
+
+
+def main(args=None) -> int:
+    return run_node(PlannerNode, "planner_node", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,20 @@
+# sim_node parameters, with their defaults. Use with
+#   sim_node --ros-args --params-file config/sim.yaml -p map_path:=maps/random-20-30.map
+# (ros2 run primal_sim sim_node --ros-args --params-file $(ros2 pkg prefix primal_sim)/share/primal_sim/config/sim.yaml ...)
+/**:
+  ros__parameters:
+    map_path: ""              # MovingAI .map or Nav2 map .yaml (required)
+    resolution: 1.0           # metres per cell of a MovingAI map (a Nav2 map has its own)
+    scen_path: ""             # MovingAI .scen to spawn robots from ...
+    agents: 0                 # ... its first N agents; 0: all
+    robot_id_prefix: robot_   # scen robots are <prefix><index>
+    fleet_path: ""            # fleet YAML (robots: robot_id, kind, cell, goal) to spawn robots from
+    seed: 0                   # seed of the order the moves of a step execute in
+    step_timeout_s: 1.0       # longest wait for a step's moves; a missing move is STAY
+    step_period_s: 0.0        # shortest time between two steps
+    wait_for_planners_s: 30.0 # longest wait for every robot's first move (state 0 is repeated meanwhile)
+    max_steps: 256            # end the episode after this many steps
+    stop_when_solved: true    # end the episode when every robot is on its goal
+    exit_when_done: true      # exit once the episode ended
+    summary_path: ""          # episode summary JSON
+    event_log_path: ""        # JSONL: one line per step and per fleet change

@@ -1,0 +1,61 @@
+"""A whole fleet scene, as ``fleet_bringup`` starts it, for a ROS 2 install with ``ros2 launch``.
+
+    ros2 launch primal_sim fleet.launch.py map:=maps/random-20-30.map scen:=maps/random-20-30.scen agents:=8
+    ros2 launch primal_sim fleet.launch.py map:=... scen:=... fleet_planner:=true summary:=/tmp/summary.json
+
+sim_node, and one planner_node per robot (or one fleet_planner_node with
+``fleet_planner:=true``), with the parameters fleet_bringup gives them
+(``primal_sim.bringup.node_parameters``); the launch ends when the sim ends
+its episode.  Parameters not set here come from each node's defaults, the
+same as config/sim.yaml and primal_planner's config/planner.yaml.
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+ARGUMENTS = {
+    "map": ("", "MovingAI .map or Nav2 map .yaml"),
+    "scen": ("", "MovingAI .scen with the robots' starts and goals"),
+    "agents": ("0", "the scenario's first N agents (0: all)"),
+    "max_steps": ("256", "episode length cap"),
+    "seed": ("0", "seed of the sim's move order and of sampled decisions"),
+    "summary": ("", "episode summary JSON path"),
+    "event_log": ("", "per-step event log JSONL path"),
+    "model": ("", "model file (empty: the shipped model)"),
+    "decision_mode": ("", "greedy or sample (empty: the model's)"),
+    "step_timeout": ("1.0", "longest wait for a step's moves, seconds"),
+    "fleet_planner": ("false", "one batched fleet_planner_node instead of one planner_node per robot"),
+}
+
+
+def _nodes(context):
+    from primal_sim.bringup import node_parameters
+
+    arg = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
+    nodes = node_parameters(
+        arg["map"], arg["scen"], int(arg["agents"]), fleet_planner=arg["fleet_planner"].lower() in ("true", "1"),
+        max_steps=int(arg["max_steps"]), seed=int(arg["seed"]), model_path=arg["model"],
+        decision_mode=arg["decision_mode"], summary_path=arg["summary"], event_log_path=arg["event_log"],
+        step_timeout_s=float(arg["step_timeout"]))
+    sim = Node(package="primal_sim", executable="sim_node", name="sim_node",
+               parameters=[nodes.pop("sim_node")], output="screen")
+    planners = [
+        Node(package="primal_planner", executable="fleet_planner_node" if name == "fleet_planner_node" else "planner_node",
+             name=name, parameters=[params], output="screen")
+        for name, params in nodes.items()
+    ]
+    # The sim exits when its episode ends: so does the scene.
+    stop = RegisterEventHandler(OnProcessExit(target_action=sim, on_exit=[EmitEvent(event=Shutdown(reason="episode ended"))]))
+    return [sim, *planners, stop]
+
+
+def generate_launch_description():
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=default, description=description)
+         for name, (default, description) in ARGUMENTS.items()]
+        + [OpaqueFunction(function=_nodes)]
+    )

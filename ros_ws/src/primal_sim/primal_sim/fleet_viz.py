@@ -1,0 +1,163 @@
+"""``fleet_viz``: the fleet in Rerun, a ROS adapter over :class:`primal_sim.rerun_log.FleetRecorder`.
+
+Subscribes to ``map`` (reliable, transient local), ``fleet/state`` and every
+robot's ``<robot_id>/move`` (robots' topics are subscribed to as they appear in
+the fleet state) and logs them on the ``step`` timeline and, from the header
+stamps, ``ros_time``.  Sinks: an .rrd file, a spawned native viewer, a hosted
+gRPC server or a running viewer; with none chosen it spawns a viewer.  On
+SIGINT it flushes and closes the recording, so the .rrd is complete.
+
+    fleet_viz --rrd run.rrd
+    fleet_viz --serve --port 9876        # then: rerun rerun+http://HOST:9876/proxy
+    ros2 run primal_sim fleet_viz --ros-args -p rrd_path:=run.rrd -p fov:=robot_0
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import deque
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from nav_msgs.msg import OccupancyGrid
+from primal_msgs.msg import FleetState, GridMove
+
+from primal.errors import InputError
+from primal_planner.interface import MAP_QOS, MAP_TOPIC, MOVE_QOS, STATE_QOS, STATE_TOPIC, move_topic, run_node
+from primal_sim.rerun_log import DEFAULT_PORT, FleetRecorder, RobotSnapshot
+
+PARAMETERS = {
+    # name: (default, description)
+    "rrd_path": ("", "save the recording to this .rrd file (replay: rerun FILE.rrd)"),
+    "spawn": (False, "spawn a native Rerun viewer and stream to it"),
+    "serve": (False, "host a gRPC server on port for remote viewers: rerun rerun+http://HOST:PORT/proxy"),
+    "port": (DEFAULT_PORT, "port of the spawned viewer or of the hosted server"),
+    "connect_url": ("", "stream to a running viewer or server, e.g. rerun+http://127.0.0.1:9876/proxy"),
+    "fov": ("", "whose 10x10 field of view to draw: all, none (empty) or comma-separated robot ids"),
+    "trail_length": (10, "cells of each robot's trail"),
+}
+# Steps of moves kept while their state has not arrived (topics are not ordered with each other).
+MOVES_KEPT = 64
+# States kept while the map has not arrived.
+STATES_KEPT = 256
+
+
+def stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def snapshots(msg: FleetState) -> list[RobotSnapshot]:
+    return [RobotSnapshot(r.robot_id, (int(r.cell.x), int(r.cell.y)), (int(r.goal.x), int(r.goal.y)),
+                          int(r.kind), bool(r.last_move_failed)) for r in msg.robots]
+
+
+class FleetVizNode(Node):
+    def __init__(self, parameter_overrides: list[Parameter] | None = None, **kwargs):
+        super().__init__("fleet_viz", parameter_overrides=parameter_overrides, **kwargs)
+        for name, (default, description) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=description, read_only=True))
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        spawn = p["spawn"] or not (p["rrd_path"] or p["serve"] or p["connect_url"])
+        self.recorder = FleetRecorder(p["rrd_path"] or None, spawn=spawn, serve=p["serve"],
+                                      connect_url=p["connect_url"], port=p["port"], fov=p["fov"],
+                                      trail_length=p["trail_length"])
+        sinks = [f"file {p['rrd_path']}"] if p["rrd_path"] else []
+        sinks += [f"spawned viewer on port {p['port']}"] if spawn else []
+        sinks += [f"a gRPC server (viewers: rerun rerun+http://HOST:{p['port']}/proxy)"] if p["serve"] else []
+        sinks += [f"viewer at {p['connect_url']}"] if p["connect_url"] else []
+        self.get_logger().info(f"recording to {', '.join(sinks)}")
+
+        self._move_subs: dict[str, object] = {}
+        self._moves: dict[int, dict[str, int]] = {}  # step -> robot id -> action
+        self._pending_states: deque[FleetState] = deque(maxlen=STATES_KEPT)
+        self.create_subscription(OccupancyGrid, MAP_TOPIC, self.on_map, MAP_QOS)
+        self.create_subscription(FleetState, STATE_TOPIC, self.on_state, STATE_QOS)
+
+    def _stamp(self, header) -> int:
+        # Unstamped messages get the time they arrived, so latency and ros_time still mean something.
+        return stamp_ns(header.stamp) or self.get_clock().now().nanoseconds
+
+    def on_map(self, msg: OccupancyGrid) -> None:
+        w, h = int(msg.info.width), int(msg.info.height)
+        if w <= 0 or h <= 0 or len(msg.data) != w * h:
+            self.get_logger().warning(f"ignored map: {len(msg.data)} cells for width {w} x height {h}")
+            return
+        q = msg.info.origin.orientation
+        yaw = float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
+        values = np.asarray(msg.data, dtype=np.int8).reshape(h, w)
+        self.recorder.log_map(values, msg.info.resolution,
+                              (msg.info.origin.position.x, msg.info.origin.position.y, yaw))
+        self.get_logger().info(f"map {w}x{h} at {msg.info.resolution} m per cell")
+        while self._pending_states:
+            self._log_state(self._pending_states.popleft())
+
+    def on_state(self, msg: FleetState) -> None:
+        ids = {r.robot_id for r in msg.robots}
+        for rid in ids - set(self._move_subs):
+            self._move_subs[rid] = self.create_subscription(
+                GridMove, move_topic(rid), lambda m, rid=rid: self.on_move(rid, m), MOVE_QOS)
+        for rid in set(self._move_subs) - ids:
+            self.destroy_subscription(self._move_subs.pop(rid))
+        if self.recorder.height is None:
+            self._pending_states.append(msg)
+            return
+        self._log_state(msg)
+
+    def _log_state(self, msg: FleetState) -> None:
+        step = int(msg.step)
+        if self.recorder.log_state(step, snapshots(msg), self._stamp(msg.header)):
+            self.get_logger().debug(f"logged step {step}: {len(msg.robots)} robots")
+        # Moves for the next step that came before this state can be drawn now.
+        if step + 1 in self._moves:
+            self.recorder.log_moves(step + 1, self._moves[step + 1])
+
+    def on_move(self, topic_robot_id: str, msg: GridMove) -> None:
+        if msg.robot_id != topic_robot_id:
+            self.get_logger().warning(f"ignored a move for {msg.robot_id!r} on {topic_robot_id}'s topic")
+            return
+        step = int(msg.step)
+        moves = self._moves.setdefault(step, {})
+        moves[msg.robot_id] = int(msg.action)
+        for old in [s for s in self._moves if s <= step - MOVES_KEPT]:
+            del self._moves[old]
+        # Before the map (or the state it starts from) nothing is drawn; the state's arrival draws it.
+        drawn = self.recorder.log_moves(step, moves) if self.recorder.height is not None else 0
+        self.get_logger().debug(f"move of {msg.robot_id} for step {step}: {drawn} arrows")
+
+    def on_exit(self) -> None:
+        # No logging here: on SIGINT rclpy's context is already shut down.
+        self.recorder.close()
+
+
+def parse_flags(argv: list[str]) -> list[Parameter]:
+    """The command-line flags as parameter overrides (a flag wins over ``--ros-args -p``)."""
+    parser = argparse.ArgumentParser(
+        prog="fleet_viz", description="The fleet in Rerun. With no sink flag it spawns a viewer.",
+        epilog="ROS parameters (--ros-args -p NAME:=VALUE): " + ", ".join(PARAMETERS))
+    parser.add_argument("--rrd", metavar="FILE", help=PARAMETERS["rrd_path"][1])
+    parser.add_argument("--spawn", action="store_true", default=None, help=PARAMETERS["spawn"][1])
+    parser.add_argument("--serve", action="store_true", default=None, help=PARAMETERS["serve"][1])
+    parser.add_argument("--port", type=int, help=f"{PARAMETERS['port'][1]} (default {DEFAULT_PORT})")
+    parser.add_argument("--connect", metavar="URL", help=PARAMETERS["connect_url"][1])
+    parser.add_argument("--fov", metavar="WHO", help=PARAMETERS["fov"][1])
+    parser.add_argument("--trail", type=int, metavar="N", help=PARAMETERS["trail_length"][1])
+    args = parser.parse_args(argv)
+    values = {"rrd_path": args.rrd, "spawn": args.spawn, "serve": args.serve, "port": args.port,
+              "connect_url": args.connect, "fov": args.fov, "trail_length": args.trail}
+    return [Parameter(name, value=value) for name, value in values.items() if value is not None]
+
+
+def main(args: list[str] | None = None) -> int:
+    from rclpy.utilities import remove_ros_args
+
+    argv = list(sys.argv if args is None else args)
+    overrides = parse_flags(remove_ros_args(args=argv)[1:])
+    return run_node(lambda: FleetVizNode(parameter_overrides=overrides), "fleet_viz", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

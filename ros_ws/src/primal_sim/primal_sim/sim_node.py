@@ -1,0 +1,307 @@
+"""``sim_node``: the fleet authority on a grid map, a ROS adapter over :class:`primal.fleet.FleetSim`.
+
+Publishes ``map`` once (transient local) and ``fleet/state`` after every
+executed step (step 0: the starting cells); takes each robot's moves on
+``<robot_id>/move``; serves ``fleet/add_robot``, ``fleet/remove_robot`` and
+``fleet/set_goal``.  After state k it waits for every robot's move for step
+k + 1 until ``step_timeout_s`` (a missing move is STAY), resolves the step
+and publishes state k + 1.  Before step 1 it repeats state 0 until every
+robot has answered or ``wait_for_planners_s`` passed, so planners that start
+late miss nothing.  Ends when every robot is on its goal
+(``stop_when_solved``) or after ``max_steps``, writing ``summary_path`` (JSON)
+and ``event_log_path`` (JSONL, one line per step and per fleet change).
+
+    ros2 run primal_sim sim_node --ros-args -p map_path:=maps/a.map -p scen_path:=maps/a.scen -p agents:=8
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+
+import rclpy.logging
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.task import Future
+
+from nav_msgs.msg import OccupancyGrid
+from primal_msgs.msg import FleetState, GridCell, GridMove, RobotState
+from primal_msgs.srv import AddRobot, RemoveRobot, SetGoal
+
+from primal.errors import InputError
+from primal.fleet import FleetSim, read_fleet_yaml, robots_from_scen
+from primal.occupancy import load_map
+from primal_planner.interface import (
+    ADD_ROBOT_SERVICE, FRAME_ID, MAP_QOS, MAP_TOPIC, MOVE_QOS, MOVE_SUB_EVENTS, REMOVE_ROBOT_SERVICE, SET_GOAL_SERVICE,
+    STATE_QOS, STATE_TOPIC, grid_to_map_msg, move_topic, run_node,
+)
+
+# How often state 0 is repeated while waiting for the planners.
+STATE0_REPEAT_S = 0.5
+# The loop's clock: deadlines are checked this often (a complete step does not wait for it).
+TICK_S = 0.01
+# Refused moves and missing robots named in the log per tick; the rest are counted (all are in the event log).
+REPORTED_PER_TICK = 5
+
+PARAMETERS = {
+    # name: (default, description)
+    "map_path": ("", "MovingAI .map or Nav2 map .yaml (required)"),
+    "resolution": (1.0, "metres per cell of a MovingAI map"),
+    "scen_path": ("", "MovingAI .scen to spawn robots from"),
+    "agents": (0, "robots from scen_path: its first N agents; 0: all"),
+    "robot_id_prefix": ("robot_", "ids of scen robots: <prefix><index>"),
+    "fleet_path": ("", "fleet YAML (robots: robot_id, kind, cell, goal) to spawn robots from"),
+    "seed": (0, "seed of the order moves execute in"),
+    "step_timeout_s": (1.0, "longest wait for the robots' moves of a step; a missing move is STAY"),
+    "step_period_s": (0.0, "shortest time between two steps"),
+    "wait_for_planners_s": (30.0, "longest wait for every robot's first move (before step 1)"),
+    "max_steps": (256, "end the episode after this many steps"),
+    "stop_when_solved": (True, "end the episode when every robot is on its goal"),
+    "exit_when_done": (True, "exit the process once the episode ended"),
+    "summary_path": ("", "episode summary JSON written at the end"),
+    "event_log_path": ("", "JSONL log of every step and fleet change"),
+}
+
+
+def _cell(c: GridCell) -> tuple[int, int]:
+    return (int(c.x), int(c.y))
+
+
+def _grid_cell(cell) -> GridCell:
+    return GridCell(x=int(cell[0]), y=int(cell[1]))
+
+
+def _write_json_atomic(path: str, doc: dict) -> None:
+    tmp = f"{path}.tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(doc, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+class SimNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("sim_node", **kwargs)
+        for name, (default, description) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=description, read_only=True))
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self._check_parameters(p)
+        self.params = p
+        grid_map = load_map(p["map_path"], p["resolution"])
+        self.sim = FleetSim(grid_map.grid, seed=p["seed"])
+        specs = []  # (spec, the file it came from)
+        if p["scen_path"]:
+            scen = robots_from_scen(p["scen_path"], grid_map.grid, p["agents"] or None, p["robot_id_prefix"])
+            specs += [(s, p["scen_path"]) for s in scen]
+        if p["fleet_path"]:
+            specs += [(s, p["fleet_path"]) for s in read_fleet_yaml(p["fleet_path"])]
+        self._move_subs: dict[str, object] = {}
+        for s, source in specs:
+            try:
+                self.sim.add_robot(s.robot_id, s.cell, s.goal, s.kind)
+            except InputError as e:
+                raise InputError(source, str(e)) from None
+            self._subscribe(s.robot_id)
+        self._events_file = open(p["event_log_path"], "w", encoding="utf-8") if p["event_log_path"] else None
+
+        self.finished = Future()
+        self.done_reason: str | None = None
+        self._rejected: list[str] = []  # refused moves not yet logged
+        # From publishing state k (k >= 1) to the last expected move for k + 1, per step; and steps that timed out.
+        self._latencies: list[float] = []
+        self._timeouts = 0
+        self._published_at = 0.0
+        self.map_pub = self.create_publisher(OccupancyGrid, MAP_TOPIC, MAP_QOS)
+        self.state_pub = self.create_publisher(FleetState, STATE_TOPIC, STATE_QOS)
+        self.create_service(AddRobot, ADD_ROBOT_SERVICE, self.on_add_robot)
+        self.create_service(RemoveRobot, REMOVE_ROBOT_SERVICE, self.on_remove_robot)
+        self.create_service(SetGoal, SET_GOAL_SERVICE, self.on_set_goal)
+        self.map_pub.publish(grid_to_map_msg(grid_map.grid, grid_map.resolution, grid_map.origin,
+                                             self.get_clock().now().to_msg()))
+        h, w = grid_map.grid.shape
+        self.get_logger().info(f"map {p['map_path']} ({w}x{h}), {len(specs)} robots, seed {p['seed']}")
+
+        self.sim.start()
+        now = time.monotonic()
+        self._deadline = now + p["wait_for_planners_s"]
+        self._not_before = now + p["step_period_s"]
+        self._last_state0 = now
+        self._publish_state()
+        self._flush_events()
+        if not self._check_done():
+            self.create_timer(TICK_S, self._tick)
+
+    @staticmethod
+    def _check_parameters(p: dict) -> None:
+        if not p["map_path"]:
+            raise InputError("map_path", "parameter is required (-p map_path:=<file.map or map.yaml>)")
+        for name in ("step_timeout_s", "step_period_s", "wait_for_planners_s", "resolution"):
+            v = p[name]
+            if not isinstance(v, float) or not math.isfinite(v) or v < 0 or (name == "resolution" and v == 0):
+                raise InputError(name, f"must be a {'positive' if name == 'resolution' else 'non-negative'} number, got {v!r}")
+        for name in ("agents", "max_steps"):
+            if not isinstance(p[name], int) or p[name] < 0:
+                raise InputError(name, f"must be an integer >= 0, got {p[name]!r}")
+        if p["agents"] and not p["scen_path"]:
+            raise InputError("agents", "needs scen_path")
+
+    # --- moves and steps ----------------------------------------------------------
+    def _subscribe(self, robot_id: str) -> None:
+        self._move_subs[robot_id] = self.create_subscription(
+            GridMove, move_topic(robot_id), lambda msg, rid=robot_id: self.on_move(rid, msg), MOVE_QOS,
+            event_callbacks=MOVE_SUB_EVENTS)
+
+    def _unsubscribe(self, robot_id: str) -> None:
+        sub = self._move_subs.pop(robot_id, None)
+        if sub is not None:
+            self.destroy_subscription(sub)
+
+    def on_move(self, topic_robot_id: str, msg: GridMove) -> None:
+        if self.done_reason is not None:
+            return
+        try:
+            self.sim.submit_move(msg.robot_id, int(msg.step), int(msg.action), msg.source, topic_robot_id=topic_robot_id)
+        except InputError as e:
+            self._rejected.append(str(e))
+            return
+        if not self.sim.missing_count():
+            if self.sim.step >= 1:
+                self._latencies.append(time.perf_counter() - self._published_at)
+            self._tick()
+
+    def _report_rejected(self) -> None:
+        # Logged from the loop, in a few lines: a flood of bad moves must not slow the fleet down.
+        rejected, self._rejected = self._rejected, []
+        for line in rejected[:REPORTED_PER_TICK]:
+            self.get_logger().warning(f"ignored {line}")
+        if len(rejected) > REPORTED_PER_TICK:
+            self.get_logger().warning(f"ignored {len(rejected) - REPORTED_PER_TICK} more moves (see the event log)")
+
+    def _tick(self) -> None:
+        if self._rejected:
+            self._report_rejected()
+        if self.done_reason is not None or not self.sim.robots:
+            return
+        now = time.monotonic()
+        missing = self.sim.missing_count()
+        if now < self._not_before or (missing and now < self._deadline):
+            if self.sim.step == 0 and missing and now - self._last_state0 >= STATE0_REPEAT_S:
+                self._last_state0 = now
+                self._publish_state()
+            return
+        if missing:
+            waiting = self.sim.waiting_for()
+            self._timeouts += self.sim.step >= 1
+            names = ", ".join(waiting[:REPORTED_PER_TICK]) + (f" and {len(waiting) - REPORTED_PER_TICK} more"
+                                                               if len(waiting) > REPORTED_PER_TICK else "")
+            self.get_logger().warning(f"step {self.sim.step + 1}: no move from {names}; they stay")
+        self.sim.advance()
+        self._publish_state()
+        self._flush_events()
+        now = time.monotonic()
+        self._deadline = now + self.params["step_timeout_s"]
+        self._not_before = now + self.params["step_period_s"]
+        self._check_done()
+
+    def _check_done(self) -> bool:
+        if self.params["stop_when_solved"] and self.sim.solved():
+            self.finish("solved")
+        elif self.sim.step >= self.params["max_steps"]:
+            self.finish("max_steps")
+        return self.done_reason is not None
+
+    def _publish_state(self) -> None:
+        msg = FleetState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = FRAME_ID
+        msg.step = self.sim.step
+        msg.robots = [
+            RobotState(robot_id=r.robot_id, kind=r.kind, cell=_grid_cell(r.cell), goal=_grid_cell(r.goal),
+                       status=r.status, last_action=r.last_action, last_move_failed=r.last_move_failed,
+                       steps_on_goal=r.steps_on_goal, last_update_step=r.last_update_step, planner=r.planner)
+            for r in self.sim.state()
+        ]
+        self.state_pub.publish(msg)
+        self._published_at = time.perf_counter()
+
+    def _flush_events(self) -> None:
+        events = self.sim.pop_events()
+        if self._events_file is not None and events:
+            self._events_file.write("".join(json.dumps(e, separators=(",", ":")) + "\n" for e in events))
+            self._events_file.flush()
+
+    def finish(self, reason: str) -> None:
+        """End the episode: write the summary and the rest of the event log (once)."""
+        if self.done_reason is not None:
+            return
+        self.done_reason = reason
+        self._report_rejected()
+        self._flush_events()
+        lat = sorted(self._latencies)
+        latency = {"steps": len(lat), "timed_out_steps": self._timeouts}
+        if lat:
+            latency.update(median_ms=1e3 * lat[len(lat) // 2], p90_ms=1e3 * lat[math.ceil(0.9 * len(lat)) - 1],
+                           max_ms=1e3 * lat[-1])
+        summary = self.sim.summary(reason=reason, max_steps=self.params["max_steps"], map=self.params["map_path"],
+                                   step_latency=latency)
+        if self.params["summary_path"]:
+            _write_json_atomic(self.params["summary_path"], summary)
+        # After Ctrl-C the context is gone and the node's logger cannot reach rosout; the console still works.
+        logger = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(self.get_name())
+        logger.info(
+            f"episode ended ({reason}) after {summary['steps']} steps: "
+            f"{summary['on_goal']}/{summary['num_robots']} robots on goal")
+        if self.params["exit_when_done"]:
+            self.finished.set_result(reason)
+
+    def on_exit(self) -> None:
+        # Interrupted (Ctrl-C): what ran so far is still worth a summary.
+        self.finish("interrupted")
+        if self._events_file is not None:
+            self._events_file.close()
+            self._events_file = None
+
+    # --- services -------------------------------------------------------------------
+    def _answer(self, response, action, ok_message):
+        if self.done_reason is not None:
+            response.success, response.message = False, f"the episode is over ({self.done_reason})"
+            return response
+        try:
+            action()
+        except InputError as e:
+            response.success, response.message = False, str(e)
+            self.get_logger().warning(f"refused: {e}")
+        else:
+            response.success, response.message = True, ok_message()
+            self.get_logger().info(response.message)
+        self._flush_events()
+        return response
+
+    def on_add_robot(self, request: AddRobot.Request, response: AddRobot.Response):
+        def add():
+            self.sim.add_robot(request.robot_id, _cell(request.cell), _cell(request.goal), request.kind)
+            self._subscribe(request.robot_id)
+        return self._answer(response, add, lambda: (
+            f"added {request.robot_id} at {_cell(request.cell)} with goal {_cell(request.goal)}; "
+            f"in the fleet state from step {self.sim.robots[request.robot_id].since_step}"))
+
+    def on_remove_robot(self, request: RemoveRobot.Request, response: RemoveRobot.Response):
+        def remove():
+            self.sim.remove_robot(request.robot_id)
+            self._unsubscribe(request.robot_id)
+        return self._answer(response, remove, lambda: f"removed {request.robot_id}")
+
+    def on_set_goal(self, request: SetGoal.Request, response: SetGoal.Response):
+        return self._answer(response, lambda: self.sim.set_goal(request.robot_id, _cell(request.goal)),
+                            lambda: f"{request.robot_id}'s goal is now {_cell(request.goal)}")
+
+
+def main(args=None) -> int:
+    return run_node(SimNode, "sim_node", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,45 @@
+"""`primal eval`: the paper's study on a tiny subset, every planner on the same instances."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from primal.errors import InputError
+from primal.evaluate import Cell, cell_instances, paper_cells, parse_cells
+from primal.policy.model_io import save_model
+from primal.policy.network import NetConfig, PrimalNet
+
+
+def test_cells_parse_and_paper_grid():
+    assert parse_cells("10:0.3:4,8;40:0.1:64") == [Cell(10, 0.3, 4), Cell(10, 0.3, 8), Cell(40, 0.1, 64)]
+    cells = paper_cells()
+    assert max(c.agents for c in cells if c.size == 10) == 32 and max(c.agents for c in cells if c.size == 20) == 128
+    assert max(c.agents for c in cells if c.size == 160) == 1024 and {c.density for c in cells} == {0.0, 0.1, 0.2, 0.3}
+    with pytest.raises(InputError, match="SIZE:DENSITY"):
+        parse_cells("10:0.3")
+
+
+def test_instances_are_the_same_for_every_run():
+    a, b = cell_instances(Cell(10, 0.3, 4), 3, seed=1), cell_instances(Cell(10, 0.3, 4), 3, seed=1)
+    assert [x.starts for x in a] == [x.starts for x in b] and all((x.grid == y.grid).all() for x, y in zip(a, b))
+
+
+def test_eval_command_end_to_end(tmp_path):
+    model = tmp_path / "m.safetensors"
+    save_model(model, PrimalNet(NetConfig(conv1=8, conv2=8, hidden=16, goal_features=4, lstm=8)), {"observation": {"distance_cap": 75.0}})
+    out = tmp_path / "eval.json"
+    cmd = [sys.executable, "-m", "primal.cli", "eval", "--cells", "10:0.2:2,4", "--planners", "primal,odrm:2,lacam",
+           "--instances", "2", "--model", str(model), "--out", str(out), "--plot", str(tmp_path / "eval.png"), "--no-progress"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    rows = {(x["cell"], x["planner"]): x for x in doc["results"]}
+    assert set(rows) == {(c, p) for c in ("10/0.2/2", "10/0.2/4") for p in ("primal", "odrm:2", "lacam")}
+    assert rows[("10/0.2/2", "lacam")]["success"] == 1.0  # instances are solvable by construction
+    assert rows[("10/0.2/2", "odrm:2")]["mean_sum_of_costs"] >= rows[("10/0.2/2", "lacam")]["mean_sum_of_costs"] / 2
+    assert "10/0.2/2" in r.stdout and (tmp_path / "eval.png").stat().st_size > 0
+    # --resume skips what is done.
+    r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and len(json.loads(out.read_text())["results"]) == 6

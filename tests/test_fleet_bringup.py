@@ -1,0 +1,127 @@
+"""fleet_bringup end to end: real sim_node and planner processes over DDS, checked against the core.
+
+The reference is the same scene run in the test process without ROS
+(:func:`primal.policy.fleet_decider.run_fleet`): with every move in time the
+nodes must execute exactly the same steps, whether each robot has its own
+planner_node or one fleet_planner_node decides for all.
+"""
+
+import json
+import os
+import signal
+
+import pytest
+
+from fleet_helpers import DATA, executable, write_tiny_model
+from ros_helpers import require_ros_env, wait_for_publishers, wait_until
+
+BRINGUP = executable("primal_sim", "fleet_bringup")
+
+# 8 robots on a sparse 20x20 map, goals 3-8 cells away: see tests/data/make_sparse_20.py for how it was
+# chosen. Sampled decisions, as the model's metadata asks (greedy deadlocks on such scenes early in training).
+MAP, SCEN = DATA / "sparse-20.map", DATA / "sparse-20.scen"
+AGENTS, MAX_STEPS, SEED, MODE = 8, 128, 0, "sample"
+# Generous: a step's moves normally arrive in milliseconds; a missing move would make the run differ.
+STEP_TIMEOUT_S = 10.0
+RUN_TIMEOUT_S = 180.0
+
+
+@pytest.fixture(autouse=True)
+def _ros_env():
+    require_ros_env()
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """Step events and summary of the scene run in-process with the shipped model."""
+    from primal.fleet import FleetSim, robots_from_scen
+    from primal.occupancy import load_map
+    from primal.policy.fleet_decider import FleetDecider, run_fleet
+    from primal.policy.rollout import PolicyRunner
+
+    grid = load_map(MAP).grid
+    sim = FleetSim(grid, seed=SEED)
+    for s in robots_from_scen(SCEN, grid, AGENTS):
+        sim.add_robot(s.robot_id, s.cell, s.goal)
+    summary = run_fleet(FleetDecider(PolicyRunner.from_file(None, MODE, SEED)), sim, MAX_STEPS)
+    return [e for e in sim.pop_events() if e["event"] == "step"], summary
+
+
+def run_bringup(ros_processes, tmp_path, *extra):
+    proc = ros_processes.start([
+        BRINGUP, "--map", MAP, "--scen", SCEN, "--agents", str(AGENTS), "--max-steps", str(MAX_STEPS),
+        "--seed", str(SEED), "--decision-mode", MODE, "--step-timeout", str(STEP_TIMEOUT_S),
+        "--summary", tmp_path / "summary.json", "--event-log", tmp_path / "events.jsonl", *extra,
+    ], name="fleet_bringup")
+    wait_until(lambda: proc.returncode is not None, "fleet_bringup to finish", timeout=RUN_TIMEOUT_S)
+    assert proc.returncode == 0, proc.describe()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    return proc, summary, [e for e in events if e["event"] == "step"]
+
+
+def assert_all_on_goal(summary):
+    robots = summary["robots"]
+    assert [r["robot_id"] for r in robots] == [f"robot_{i}" for i in range(AGENTS)]
+    off = [f"{r['robot_id']} at {r['cell']} (goal {r['goal']})" for r in robots if r["cell"] != r["goal"]]
+    assert summary["solved"] and not off, f"not on goal after {summary['steps']} steps: {off}"
+    assert summary["steps"] <= MAX_STEPS and summary["missing_moves"] == 0 and summary["rejected_moves"] == 0
+
+
+def test_eight_robots_with_their_own_planner_process_reach_their_goals(ros_processes, tmp_path, reference):
+    proc, summary, steps = run_bringup(ros_processes, tmp_path)
+    assert "started sim_node and 8 planner process(es) for 8 robots" in proc.stdout()
+    assert f"solved after {summary['steps']} steps: 8/8 robots on goal" in proc.stdout()
+    assert_all_on_goal(summary)
+    ref_steps, ref_summary = reference
+    assert steps == ref_steps, "the nodes executed other steps than the core's run of the same scene"
+    assert summary["robots"] == ref_summary["robots"]
+
+
+def test_fleet_planner_decides_as_the_per_robot_planners(ros_processes, tmp_path, reference):
+    proc, summary, steps = run_bringup(ros_processes, tmp_path, "--fleet-planner")
+    assert "started sim_node and 1 planner process(es) for 8 robots" in proc.stdout()
+    assert_all_on_goal(summary)
+    # The per-robot run equals the reference (test above); so must this one, step for step.
+    assert steps == reference[0]
+
+
+def test_sigint_stops_every_process_of_the_scene(ros_node, ros_executor, ros_processes, tmp_path):
+    import psutil
+    from primal_msgs.msg import FleetState
+
+    from primal_planner.interface import STATE_QOS
+
+    model = write_tiny_model(tmp_path / "tiny.safetensors")  # untrained: the scene runs until stopped
+    proc = ros_processes.start([BRINGUP, "--map", MAP, "--scen", SCEN, "--agents", "2", "--max-steps", "100000",
+                                "--model", model, "--summary", tmp_path / "summary.json"], name="fleet_bringup")
+    states = []
+    sub = ros_node.create_subscription(FleetState, "fleet/state", lambda m: states.append(m.step), STATE_QOS)
+    wait_for_publishers(sub, processes=[proc], timeout=60)
+    wait_until(lambda: states and max(states) >= 3, "the scene to run 3 steps", executor=ros_executor,
+               processes=[proc], timeout=60)
+    children = psutil.Process(proc.pid).children(recursive=True)
+    assert len(children) == 3, children  # sim_node and two planner_node
+
+    os.kill(proc.pid, signal.SIGINT)  # the bring-up alone, as `kill -INT`; Ctrl-C would reach the group
+    wait_until(lambda: proc.returncode is not None, "fleet_bringup to stop", timeout=30)
+    assert proc.returncode == 130, proc.describe()
+    alive = [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+    assert not alive, f"orphans: {alive}"
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["reason"] == "interrupted" and summary["steps"] >= 3
+    assert ros_processes.killed == []
+
+
+def test_physical_robots_and_bad_scenes_fail_cleanly(ros_processes, tmp_path):
+    runs = [
+        (["--physical", "2"], "physical robots come with the agv_bridge (not built yet)"),
+        (["--agents", "99"], "99 agents asked for but the scenario holds"),
+        (["--map", tmp_path / "none.map"], "none.map: no such file"),
+    ]
+    procs = [ros_processes.start([BRINGUP, "--map", MAP, "--scen", SCEN, *args], name="fleet_bringup")
+             for args, _ in runs]
+    for proc, (_, message) in zip(procs, runs):
+        wait_until(lambda: proc.returncode is not None, "fleet_bringup to exit", timeout=30)
+        assert proc.returncode == 2, proc.describe()
+        assert message in proc.stdout() and len(proc.stdout().splitlines()) == 1, proc.describe()

@@ -1,0 +1,212 @@
+"""Fleet visualisation in Rerun: FleetRecorder alone, then the fleet_viz node over real DDS.
+
+Both read the .rrd back (``rerun.chunk.RrdReader``) and check what a viewer
+would draw: robots at their cells' pixel centres with the map's y flipped,
+the map image's top row being the map's highest y.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ros_helpers import require_ros_env, wait_for_subscribers, wait_until
+
+H, W = 6, 9  # map height (rows, y) and width (columns, x)
+OBSTACLE = (2, 4)  # (x, y)
+STAMP0_NS = 1_700_000_000_000_000_000
+STEP_NS = 100_000_000
+
+
+def read(path: Path, entity: str, index: str | None = "step") -> dict[str, list]:
+    """Columns of one entity (prefix stripped), one row per index value; fails if the file is incomplete."""
+    from rerun.chunk import RrdReader
+    from rerun.error_utils import RerunWarning
+
+    with warnings.catch_warnings():
+        # An .rrd that was not closed (no footer) warns here: a complete file is part of the contract.
+        warnings.simplefilter("error", RerunWarning)
+        store = RrdReader(path).stream().collect()
+    table = store.reader(index=index, contents=entity).to_arrow_table().to_pydict()
+    return {k.removeprefix(entity + ":"): v for k, v in table.items()}
+
+
+def pixel(cell) -> list[float]:
+    return [cell[0] + 0.5, H - 1 - cell[1] + 0.5]
+
+
+def grid() -> np.ndarray:
+    g = np.zeros((H, W), dtype=bool)
+    g[OBSTACLE[1], OBSTACLE[0]] = True
+    return g
+
+
+# Three robots for steps 0..3: robot ids, kinds (0 simulated, 1 physical), goals, and each step's action.
+ROBOTS = {"agv_1": (1, (4, 0)), "sim_a": (0, (0, 5)), "sim_b": (0, (8, 4))}
+STARTS = {"agv_1": (0, 0), "sim_a": (0, 1), "sim_b": (8, 2)}
+ACTIONS = {  # step -> robot -> action (1 N, 2 E, 3 S, 4 W)
+    1: {"agv_1": 2, "sim_a": 1, "sim_b": 1},
+    2: {"agv_1": 2, "sim_a": 1, "sim_b": 0},
+    3: {"agv_1": 2, "sim_a": 1, "sim_b": 1},
+}
+DELTA = {0: (0, 0), 1: (0, 1), 2: (1, 0), 3: (0, -1), 4: (-1, 0)}
+
+
+def scripted_cells() -> dict[int, dict[str, tuple[int, int]]]:
+    cells = {0: dict(STARTS)}
+    for step in (1, 2, 3):
+        cells[step] = {rid: (c[0] + DELTA[ACTIONS[step][rid]][0], c[1] + DELTA[ACTIONS[step][rid]][1])
+                       for rid, c in cells[step - 1].items()}
+    return cells
+
+
+def check_recording(rrd: Path, cells: dict[int, dict[str, tuple[int, int]]], stamps: dict[int, int]) -> None:
+    robots = read(rrd, "/fleet/robots")
+    assert robots["step"] == sorted(cells), robots["step"]
+    for i, step in enumerate(robots["step"]):
+        ids = robots["Points2D:labels"][i]
+        assert sorted(ids) == sorted(cells[step])
+        by_id = dict(zip(ids, robots["Points2D:positions"][i]))
+        assert {rid: list(p) for rid, p in by_id.items()} == {rid: pixel(c) for rid, c in cells[step].items()}, step
+        kinds = dict(zip(ids, robots["Points2D:class_ids"][i]))
+        assert kinds == {rid: ROBOTS[rid][0] for rid in ids}
+        assert robots["ros_time"][i].value == stamps[step]
+
+    # Moves for step k are arrows from the cells of step k - 1, drawn on step k - 1; STAY is not drawn.
+    moves = read(rrd, "/fleet/moves")
+    arrows = {s: (o or [], v or []) for s, o, v in zip(moves["step"], moves["Arrows2D:origins"],
+                                                       moves["Arrows2D:vectors"])}
+    for step in (1, 2, 3):
+        origins, vectors = arrows[step - 1]
+        got = sorted((list(o), list(v)) for o, v in zip(origins, vectors))
+        want = sorted((pixel(cells[step - 1][rid]), [0.8 * DELTA[a][0], -0.8 * DELTA[a][1]])
+                      for rid, a in ACTIONS[step].items() if a != 0)
+        assert [o for o, _ in got] == [o for o, _ in want], step
+        assert [v for _, v in got] == [pytest.approx(v) for _, v in want], step
+    assert arrows[3] == ([], []), "state 3's arrows must not be those of step 3"
+
+    on_goal = read(rrd, "/metrics/on_goal")
+    assert dict(zip(on_goal["step"], (v[0] for v in on_goal["Scalars:scalars"]))) == {
+        s: float(sum(cells[s][rid] == ROBOTS[rid][1] for rid in cells[s])) for s in cells}
+    latency = read(rrd, "/metrics/step_latency_ms")
+    assert latency["step"] == [1, 2, 3]
+    assert [v[0] for v in latency["Scalars:scalars"]] == pytest.approx([STEP_NS / 1e6] * 3)
+
+    image = read(rrd, "/fleet/map", index=None)
+    fmt = image["Image:format"][0][0]
+    assert (fmt["width"], fmt["height"]) == (W, H)
+    pixels = np.asarray(image["Image:buffer"][0][0], dtype=np.uint8).reshape(H, W)
+    # The obstacle at (x, y) is image row H - 1 - y: the map's top row (highest y) is the image's row 0.
+    dark = np.argwhere(pixels < 128)
+    assert dark.tolist() == [[H - 1 - OBSTACLE[1], OBSTACLE[0]]]
+
+
+def test_recorder_writes_what_a_viewer_draws(tmp_path):
+    from primal_sim.rerun_log import FleetRecorder, RobotSnapshot
+
+    rrd = tmp_path / "run.rrd"
+    cells = scripted_cells()
+    stamps = {s: STAMP0_NS + s * STEP_NS for s in cells}
+    with FleetRecorder(rrd, fov="agv_1") as recorder:
+        recorder.log_map(grid(), resolution=0.5)
+
+        def state(step):
+            return [RobotSnapshot(rid, cells[step][rid], ROBOTS[rid][1], kind=ROBOTS[rid][0]) for rid in cells[step]]
+
+        for step in cells:
+            assert recorder.log_state(step, state(step), stamps[step])
+            if step == 0:
+                # The sim repeats state 0 while planners start: not logged twice.
+                assert not recorder.log_state(0, state(0), stamps[0])
+            if step + 1 in ACTIONS:
+                recorder.log_moves(step + 1, ACTIONS[step + 1])
+    check_recording(rrd, cells, stamps)
+
+    # agv_1's 10x10 field of view: cells x - 5 .. x + 4 and y - 5 .. y + 4, in pixels.
+    fov = read(rrd, "/fleet/fov/agv_1")
+    for i, step in enumerate(fov["step"]):
+        x, y = cells[step]["agv_1"]
+        centre = fov["Boxes2D:centers"][i][0]
+        assert list(centre) == [x - 5 + 5.0, H - (y + 5) + 5.0]
+        assert list(fov["Boxes2D:half_sizes"][i][0]) == [5.0, 5.0]
+    assert read(rrd, "/fleet/map", index=None)["resolution"] == [[0.5]]
+
+
+def test_recorder_needs_a_sink_and_a_map(tmp_path):
+    from primal.errors import InputError
+    from primal_sim.rerun_log import FleetRecorder, RobotSnapshot, map_image, parse_fov
+
+    with pytest.raises(InputError, match="no sink"):
+        FleetRecorder()
+    with pytest.raises(InputError, match="does not exist"):
+        FleetRecorder(tmp_path / "missing" / "run.rrd")
+    with FleetRecorder(tmp_path / "run.rrd") as recorder, pytest.raises(InputError, match="before the map"):
+        recorder.log_state(0, [RobotSnapshot("r", (0, 0), (1, 1))])
+    assert parse_fov("all") == "all" and parse_fov("none") == frozenset() == parse_fov("")
+    assert parse_fov("a, b") == {"a", "b"}
+    # OccupancyGrid values: free light, occupied dark, unknown grey; y flipped.
+    img = map_image(np.array([[0, 100], [-1, 50]], dtype=np.int8))
+    assert img[1, 0] > img[1, 1] and img[0, 0] == 160 and img[1, 1] < 64
+
+
+@pytest.fixture
+def ros_env():
+    require_ros_env()
+
+
+def test_fleet_viz_node_records_the_published_fleet(ros_env, ros_node, ros_executor, ros_processes, tmp_path):
+    from ament_index_python.packages import get_package_prefix
+    from builtin_interfaces.msg import Time
+    from nav_msgs.msg import OccupancyGrid
+    from primal_msgs.msg import FleetState, GridCell, GridMove, RobotState
+
+    from primal_planner.interface import MAP_QOS, MOVE_QOS, STATE_QOS, grid_to_map_msg
+
+    rrd = tmp_path / "fleet.rrd"
+    exe = Path(get_package_prefix("primal_sim")) / "lib" / "primal_sim" / "fleet_viz"
+    viz = ros_processes.start([exe, "--rrd", rrd, "--fov", "all", "--ros-args", "--log-level", "fleet_viz:=debug"])
+
+    map_pub = ros_node.create_publisher(OccupancyGrid, "map", MAP_QOS)
+    state_pub = ros_node.create_publisher(FleetState, "fleet/state", STATE_QOS)
+    move_pubs = {rid: ros_node.create_publisher(GridMove, f"{rid}/move", MOVE_QOS) for rid in ROBOTS}
+    wait_for_subscribers(state_pub, processes=[viz])
+    wait_for_subscribers(map_pub, processes=[viz])
+    map_pub.publish(grid_to_map_msg(grid(), 0.5))
+
+    cells = scripted_cells()
+    stamps = {s: STAMP0_NS + s * STEP_NS for s in cells}
+
+    def stamp(ns: int) -> Time:
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def log_lines(text: str) -> int:
+        return sum(text in line for line in (viz.stderr() + viz.stdout()).splitlines())
+
+    for step in cells:
+        msg = FleetState(step=step)
+        msg.header.stamp = stamp(stamps[step])
+        msg.header.frame_id = "map"
+        msg.robots = [RobotState(robot_id=rid, kind=ROBOTS[rid][0], cell=GridCell(x=c[0], y=c[1]),
+                                 goal=GridCell(x=ROBOTS[rid][1][0], y=ROBOTS[rid][1][1]))
+                      for rid, c in cells[step].items()]
+        state_pub.publish(msg)
+        if step == 0:
+            # The node subscribes to each robot's moves once it saw the robot in a state.
+            for pub in move_pubs.values():
+                wait_for_subscribers(pub, processes=[viz])
+        if step + 1 in ACTIONS:
+            for rid, action in ACTIONS[step + 1].items():
+                move = GridMove(robot_id=rid, step=step + 1, action=action, source="test")
+                move.header.stamp = stamp(stamps[step] + STEP_NS // 2)
+                move_pubs[rid].publish(move)
+    wait_until(lambda: log_lines("logged step 3") == 1 and log_lines("arrows") == 3 * len(ROBOTS),
+               "fleet_viz to log steps 0..3 and every move", executor=ros_executor, processes=[viz])
+
+    ros_processes.stop(viz)
+    assert viz.returncode == 0, viz.describe()
+    assert ros_processes.killed == [], "fleet_viz ignored SIGINT"
+    check_recording(rrd, cells, stamps)
+    assert sorted(read(rrd, "/fleet/fov/sim_b")["step"]) == [0, 1, 2, 3]
