@@ -24,6 +24,16 @@ from .network import PrimalNet
 DECISION_MODES = ("greedy", "sample")
 
 
+def _splitmix64(x: np.ndarray) -> np.ndarray:
+    """A counter-based generator: uniform [0, 1) floats that depend only on ``x`` (uint64)."""
+    with np.errstate(over="ignore"):
+        z = x + np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)).astype(np.float64) / float(1 << 53)
+
+
 def paper_step_cap(world_size: int) -> int:
     """The paper's episode caps at test time: 256, 384 for worlds of 80+, 512 for 160+."""
     return 256 + (128 if world_size >= 80 else 0) + (128 if world_size >= 160 else 0)
@@ -64,11 +74,12 @@ class PolicyRunner:
             self._state.pop(k, None)
 
     def _draws(self, keys: Sequence[Hashable], step: int | None) -> np.ndarray:
-        """Uniform draws for sampling; keyed by (seed, agent, step) when ``step`` is given, so that
-        one runner deciding for many agents and many runners deciding for one agent each agree."""
+        """Uniform draws in [0, 1) for sampling; keyed by (seed, agent, step) when ``step`` is given, so
+        that one runner deciding for many agents and many runners deciding for one agent each agree."""
         if step is None:
             return self.rng.random(len(keys))
-        return np.array([np.random.default_rng([self.seed, zlib.crc32(str(k).encode()), int(step)]).random() for k in keys])
+        ids = np.array([zlib.crc32(str(k).encode()) for k in keys], dtype=np.uint64)
+        return _splitmix64(ids * np.uint64(0x9E3779B97F4A7C15) ^ np.uint64((self.seed << 32) ^ int(step)))
 
     @torch.no_grad()
     def decide(self, keys: Sequence[Hashable], maps: np.ndarray, vectors: np.ndarray, step: int | None = None) -> tuple[np.ndarray, np.ndarray]:
