@@ -111,6 +111,18 @@ class Trainer:
         self.round, self.episodes, self.wall_s = int(ck["round"]), int(ck["episodes"]), float(ck["wall_s"])
         self.rng.bit_generator.state = ck["numpy_rng"]
         torch.set_rng_state(ck["torch_rng"])
+        # Rows logged after the checkpoint belong to rounds that are about to be redone.
+        for name in ("curves.csv", "eval.csv"):
+            path = self.run_dir / name
+            if path.exists():
+                with open(path, newline="") as f:
+                    rows = list(csv.DictReader(f))
+                    fields = list(rows[0].keys()) if rows else None
+                if fields:
+                    with open(path, "w", newline="") as f:
+                        w = csv.DictWriter(f, fieldnames=fields)
+                        w.writeheader()
+                        w.writerows(r for r in rows if int(r["round"]) <= self.round)
 
     def round_in_checkpoint(self) -> int:
         return int(torch.load(self.checkpoint_path, weights_only=True)["round"])
