@@ -48,7 +48,8 @@ def test_steps_count_from_zero_and_moves_are_for_the_next_step():
     assert sim.robots["a"].cell == (1, 0) and sim.robots["b"].cell == (3, 1)
     assert sim.robots["a"].last_update_step == 1 and sim.robots["a"].status == STATUS_MOVING
     assert record(event, "a") == {"robot_id": "a", "from": {"x": 0, "y": 0}, "to": {"x": 1, "y": 0},
-                                  "action": EAST, "executed": EAST, "failed": False, "move": "accepted"}
+                                  "action": EAST, "executed": EAST, "failed": False, "move": "accepted",
+                                  "source": "primal"}
     assert sorted(sim.waiting_for()) == ["a", "b"]
     sim.submit_move("a", 2, EAST)
     sim.submit_move("b", 2, SOUTH)

@@ -13,6 +13,7 @@ import signal
 import pytest
 
 from fleet_helpers import DATA, executable, write_tiny_model
+from primal.eventlog import replay
 from ros_helpers import require_ros_env, wait_for_publishers, wait_until
 
 BRINGUP = executable("primal_sim", "fleet_bringup")
@@ -56,6 +57,9 @@ def run_bringup(ros_processes, tmp_path, *extra):
     wait_until(lambda: proc.returncode is not None, "fleet_bringup to finish", timeout=RUN_TIMEOUT_S)
     assert proc.returncode == 0, proc.describe()
     summary = json.loads((tmp_path / "summary.json").read_text())
+    # Every recorded step replays clean against the safety invariant, and the summary agrees with the log.
+    report = replay(tmp_path / "events.jsonl", tmp_path / "summary.json")
+    assert report.violations == [] and report.steps == summary["steps"], report
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     return proc, summary, [e for e in events if e["event"] == "step"]
 
@@ -115,7 +119,7 @@ def test_sigint_stops_every_process_of_the_scene(ros_node, ros_executor, ros_pro
 
 def test_physical_robots_and_bad_scenes_fail_cleanly(ros_processes, tmp_path):
     runs = [
-        (["--physical", "2"], "physical robots come with the agv_bridge (not built yet)"),
+        (["--agents", "4", "--physical", "5"], "5 physical robots asked for, the scene has 4"),
         (["--agents", "99"], "99 agents asked for but the scenario holds"),
         (["--map", tmp_path / "none.map"], "none.map: no such file"),
     ]

@@ -216,3 +216,13 @@ def wait_for_subscribers(publisher, count: int = 1, **kwargs) -> None:
 def wait_for_service(client, **kwargs) -> None:
     """Wait until ``client``'s service has a server."""
     wait_until(client.service_is_ready, f"service {client.srv_name}", **kwargs)
+
+
+def call_service(node, executor, srv_type, name: str, processes: Iterable[RosProcess] = (), **fields):
+    """Call service ``name`` from ``node`` with a request of ``fields``; its response, once it came."""
+    processes = list(processes)
+    client = node.create_client(srv_type, name)
+    wait_for_service(client, processes=processes)
+    future = client.call_async(srv_type.Request(**fields))
+    wait_until(future.done, f"{name} answer", executor=executor, processes=processes)
+    return future.result()

@@ -25,5 +25,8 @@ setup(
         "sim_node = primal_sim.sim_node:main",
         "fleet_bringup = primal_sim.bringup:main",
         "fleet_viz = primal_sim.fleet_viz:main",
+        "agv_bridge = primal_sim.agv_bridge:main",
+        "emulated_agv = primal_sim.emulated_agv:main",
+        "rescue_planner = primal_sim.rescue_node:main",
     ]},
 )

@@ -27,7 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .grid import ACTION_NAMES, NUM_ACTIONS, STAY, Cell
+from .eventlog import grid_rows
+from .grid import ACTION_NAMES, DELTAS, NUM_ACTIONS, STAY, Cell
+from .instances import connected_components
 from .movingai import read_scen
 from .world import GridWorld
 from .yamlfile import read_yaml
@@ -37,6 +39,7 @@ KIND_SIMULATED, KIND_PHYSICAL = 0, 1
 KIND_NAMES = ("simulated", "physical")
 STATUS_IDLE, STATUS_MOVING, STATUS_ON_GOAL, STATUS_STALLED, STATUS_LOST, STATUS_STALE, STATUS_RESCUE = range(7)
 STATUS_NAMES = ("idle", "moving", "on_goal", "stalled", "lost", "stale", "rescue")
+RESCUE = "rescue"  # the planner name and GridMove source of the rescue planner (primal.fleet_rescue)
 
 # A robot id is one token of a ROS name (it names the topic /<robot_id>/move).
 _ROBOT_ID = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
@@ -149,9 +152,18 @@ class Robot:
     failed_moves: int = 0
     missing_moves: int = 0  # steps it was expected to move for and sent nothing
     reached_goal_step: int | None = None  # on its goal since this step (None: not on it)
+    # A physical robot whose bridge confirms each move (see FleetSim.undo_move); no robot may enter its cell
+    # in the step it may be leaving it, so an unconfirmed move can be undone.
+    confirms_moves: bool = False
+    held: int | None = None  # a STATUS_ it is held in (stalled, lost, stale): it stays, an obstacle
+    decided_steps: int = 0  # steps it was expected to move for
+    policy_steps: int = 0  # of those, steps its move came from another source than the rescue
+    at_arrival: tuple[int, int] | None = None  # (policy_steps, decided_steps) when it reached its goal
 
     def update_status(self) -> None:
-        if self.cell == self.goal:
+        if self.held is not None:
+            self.status = self.held
+        elif self.cell == self.goal:
             self.status = STATUS_ON_GOAL
         elif self.last_move_failed:
             self.status = STATUS_STALLED
@@ -182,6 +194,10 @@ class FleetSim:
         self._expected_count: int | None = None  # len(self.expected()), cached
         self._events: list[dict] = []
         self.rejected_moves = 0
+        self.rescued: frozenset[str] = frozenset()  # robots the rescue planner commands (see set_rescue)
+        self._next_rescue: frozenset[str] | None = None  # a claim applied with the next resolved step
+        self.rescues: list[dict] = []
+        self._regions: np.ndarray | None = None  # connected free regions, computed on the first goal check
 
     # --- robots ------------------------------------------------------------------
     @property
@@ -197,8 +213,12 @@ class FleetSim:
             raise InputError(where, f"{what} {cell} is an obstacle")
         return cell
 
-    def _check_goal(self, robot_id: str, goal) -> Cell:
+    def _check_goal(self, robot_id: str, goal, cell: Cell) -> Cell:
         goal = self._check_cell(goal, robot_id, "goal")
+        if self._regions is None:
+            self._regions = connected_components(self.grid)
+        if self._regions[goal[1], goal[0]] != self._regions[cell[1], cell[0]]:
+            raise InputError(robot_id, f"goal {goal} is unreachable from cell {cell} (another region of the map)")
         for other in self.robots.values():
             if other.robot_id != robot_id and other.goal == goal:
                 raise InputError(robot_id, f"goal {goal} is already robot {other.robot_id}'s goal")
@@ -220,7 +240,7 @@ class FleetSim:
         for other in self.robots.values():
             if other.cell == cell:
                 raise InputError(robot_id, f"cell {cell} is occupied by robot {other.robot_id}")
-        goal = self._check_goal(robot_id, goal)
+        goal = self._check_goal(robot_id, goal, cell)
         self.world.add_agent(cell, goal)
         self._ids.append(robot_id)
         self._expected_count = None
@@ -241,6 +261,9 @@ class FleetSim:
         del self._ids[i]
         del self.robots[robot_id]
         self._moves.pop(robot_id, None)
+        self.rescued = self.rescued - {robot_id}
+        if self._next_rescue is not None:
+            self._next_rescue = self._next_rescue - {robot_id}
         self._expected_count = None
         self._events.append({"event": "remove_robot", "step": self.step, "robot_id": robot_id,
                              "cell": cell_dict(robot.cell)})
@@ -248,7 +271,7 @@ class FleetSim:
 
     def set_goal(self, robot_id: str, goal) -> Robot:
         robot = self._robot(robot_id)
-        goal = self._check_goal(robot_id, goal)
+        goal = self._check_goal(robot_id, goal, robot.cell)
         robot.goal = goal
         self.world.goals[self._ids.index(robot_id)] = goal
         robot.reached_goal_step = self.step if robot.cell == goal else None
@@ -264,8 +287,11 @@ class FleetSim:
             return
         self.started = True
         self._expected_count = None
+        h, w = self.grid.shape
+        # The map rides along so that primal.eventlog.replay can check a log on its own.
         self._events.append({"event": "start", "step": self.step,
-                             "robots": [self._robot_record(r) for r in self.state()]})
+                             "robots": [self._robot_record(r) for r in self.state()],
+                             "map": {"width": w, "height": h, "rows": grid_rows(self.grid)}})
 
     def expected(self) -> list[str]:
         """Robots that were in the last state sent out, i.e. that should send a move for ``step + 1``."""
@@ -292,6 +318,7 @@ class FleetSim:
         """
         try:
             self._check_move(robot_id, step, action, topic_robot_id)
+            self._check_source(robot_id, str(source))
         except InputError as e:
             self.rejected_moves += 1
             self._events.append({"event": "rejected_move", "step": self.step, "robot_id": str(robot_id),
@@ -304,6 +331,8 @@ class FleetSim:
     def _check_move(self, robot_id, step, action, topic_robot_id) -> None:
         name = topic_robot_id if topic_robot_id is not None else robot_id
         where = f"move from {name!r}"
+        if not isinstance(robot_id, str):
+            raise InputError(where, f"robot id {robot_id!r} is not a string")
         if topic_robot_id is not None and robot_id != topic_robot_id:
             raise InputError(where, f"message names robot {robot_id!r}, not the topic's robot")
         if robot_id not in self.robots:
@@ -320,6 +349,33 @@ class FleetSim:
             first = ACTION_NAMES[self._moves[robot_id].action]
             raise InputError(where, f"second move for step {step} ignored (the first, {first}, stands)")
 
+    def _check_source(self, robot_id: str, source: str) -> None:
+        # One commander per robot and step, whatever order the moves arrive in: see set_rescue.
+        if robot_id in self.rescued and source != RESCUE:
+            raise InputError(f"move from {robot_id!r}", f"robot is under rescue: a {source!r} move is not accepted")
+        if source == RESCUE and robot_id not in self.rescued:
+            raise InputError(f"move from {robot_id!r}", "a rescue move for a robot not under rescue")
+
+    def set_rescue(self, robot_ids: Sequence[str], step: int, reason: str, planned_steps: int = 0,
+                   runtime_s: float = 0.0) -> None:
+        """The rescue planner takes ``robot_ids`` over (an empty list: hands every robot back).
+
+        Applied with the next resolved step: in the states after it, those
+        robots show planner ``"rescue"`` and STATUS_RESCUE, and only moves
+        with source ``"rescue"`` are accepted for them (only for them), so
+        their planners, which see the same state, are silent and a step never
+        has two commanders.  ``step`` is the state the rescue decided on.
+        """
+        ids = list(dict.fromkeys(robot_ids))
+        for rid in ids:
+            self._robot(rid)
+        self._next_rescue = frozenset(ids)
+        record = {"step": int(step), "robots": ids, "reason": str(reason), "planned_steps": int(planned_steps),
+                  "runtime_s": float(runtime_s)}
+        if ids:
+            self.rescues.append(record)
+        self._events.append({"event": "rescue", "fleet_step": self.step, **record})
+
     def advance(self) -> dict:
         """Resolve step ``step + 1`` from the accepted moves (a missing move is STAY); returns its event record."""
         if not self.started:
@@ -328,7 +384,8 @@ class FleetSim:
         actions = np.array([self._moves[rid].action if rid in self._moves else STAY for rid in self._ids],
                            dtype=np.int64)
         before = [self.robots[rid].cell for rid in self._ids]
-        result = self.world.step(actions)
+        result = self.world.step(self._allowed(actions, before))
+        result.failed |= (actions != STAY) & (result.executed == STAY)
         self.step += 1
         records = []
         for i, rid in enumerate(self._ids):
@@ -338,6 +395,9 @@ class FleetSim:
             robot.last_action = int(result.executed[i])
             robot.last_move_failed = bool(result.failed[i])
             robot.last_update_step = self.step
+            if rid in expected:
+                robot.decided_steps += 1
+                robot.policy_steps += move is not None and move.source != RESCUE
             if move is not None:
                 robot.planner = move.source
                 status = "accepted"
@@ -352,20 +412,97 @@ class FleetSim:
                 robot.steps_on_goal += 1
                 if robot.reached_goal_step is None:
                     robot.reached_goal_step = self.step
+                    robot.at_arrival = (robot.policy_steps, robot.decided_steps)
             else:
                 robot.steps_on_goal = 0
                 robot.reached_goal_step = None
             robot.update_status()
             records.append({"robot_id": rid, "from": cell_dict(before[i]), "to": cell_dict(robot.cell),
                             "action": int(actions[i]), "executed": robot.last_action,
-                            "failed": robot.last_move_failed, "move": status})
+                            "failed": robot.last_move_failed, "move": status,
+                            "source": move.source if move is not None else None})
         self._check_safety(before)
+        if self._next_rescue is not None:
+            for rid in self.rescued - self._next_rescue:
+                self.robots[rid].planner = "none"  # until its planner's next move
+            self.rescued, self._next_rescue = self._next_rescue, None
+        for rid in self.rescued:
+            self.robots[rid].planner = RESCUE
+            self.robots[rid].status = STATUS_RESCUE
         self._moves.clear()
         self._expected_count = None
         event = {"event": "step", "step": self.step, "order": [self._ids[i] for i in result.order],
                  "robots": records, "solved": self.solved()}
         self._events.append(event)
         return event
+
+    def _allowed(self, actions: np.ndarray, before: Sequence[Cell]) -> np.ndarray:
+        """The actions with held robots' and moves into a move-confirming robot's cell turned into STAY."""
+        allowed = actions.copy()
+        confirming = {c for rid, c in zip(self._ids, before) if self.robots[rid].confirms_moves}
+        for i, rid in enumerate(self._ids):
+            if self.robots[rid].held is not None:
+                allowed[i] = STAY
+            elif confirming and allowed[i] != STAY:
+                dx, dy = DELTAS[allowed[i]]
+                if (before[i][0] + int(dx), before[i][1] + int(dy)) in confirming:
+                    allowed[i] = STAY
+        return allowed
+
+    # --- physical robots ---------------------------------------------------------------
+    def set_confirms_moves(self, robot_id: str, on: bool = True) -> None:
+        """From the next step, ``robot_id``'s moves count only once :meth:`undo_move` was not called."""
+        self._robot(robot_id).confirms_moves = bool(on)
+
+    def hold(self, robot_id: str, status: int, reason: str = "") -> None:
+        """Keep a robot where it is, an obstacle, in ``status`` (stalled, lost, stale) until released."""
+        robot = self._robot(robot_id)
+        if robot.held == status:
+            return
+        robot.held = int(status)
+        robot.update_status()
+        self._events.append({"event": "hold", "step": self.step, "robot_id": robot_id,
+                             "status": STATUS_NAMES[status], "cell": cell_dict(robot.cell), "reason": reason})
+
+    def release(self, robot_id: str) -> None:
+        robot = self._robot(robot_id)
+        if robot.held is None:
+            return
+        robot.held = None
+        robot.update_status()
+        self._events.append({"event": "release", "step": self.step, "robot_id": robot_id,
+                             "cell": cell_dict(robot.cell)})
+
+    def undo_move(self, robot_id: str, reason: str = "") -> None:
+        """The robot's move of the last step did not happen (a physical robot did not arrive): put it back on
+        the cell it left and hold it there, stalled.  Nobody can have entered that cell in the step (see
+        :meth:`_allowed`); the step's event record is corrected before it is popped."""
+        robot = self._robot(robot_id)
+        i = self._ids.index(robot_id)
+        record = next((r for e in reversed(self._events) if e["event"] == "step" and e["step"] == self.step
+                       for r in e["robots"] if r["robot_id"] == robot_id), None)
+        if record is None or record["executed"] == STAY:
+            self.hold(robot_id, STATUS_STALLED, reason)
+            return
+        back = (record["from"]["x"], record["from"]["y"])
+        if any(r.cell == back for r in self.robots.values()):
+            raise RuntimeError(f"step {self.step}: cannot undo {robot_id}'s move, {back} was entered")
+        x, y = robot.cell
+        self.world.occupancy[y, x] = -1
+        self.world.occupancy[back[1], back[0]] = i
+        self.world.positions[i] = back
+        robot.cell = back
+        robot.moves -= 1
+        robot.failed_moves += 1
+        robot.last_action, robot.last_move_failed = STAY, True
+        if robot.cell != robot.goal:
+            robot.steps_on_goal, robot.reached_goal_step = 0, None
+        record.update(to=cell_dict(back), executed=STAY, failed=True)
+        for e in reversed(self._events):
+            if e["event"] == "step" and e["step"] == self.step:
+                e["solved"] = self.solved()
+                break
+        self.hold(robot_id, STATUS_STALLED, reason)
 
     def _check_safety(self, before: Sequence[Cell]) -> None:
         # GridWorld's sequential rule guarantees both; a broken guarantee must stop the fleet, not move it.
@@ -398,6 +535,16 @@ class FleetSim:
         return {"robot_id": r.robot_id, "kind": KIND_NAMES[r.kind], "cell": cell_dict(r.cell),
                 "goal": cell_dict(r.goal)}
 
+    def policy_step_share(self) -> float:
+        """Fraction of robot-steps, until each robot's final arrival on its goal (until now for one off it),
+        whose move came from its planner rather than the rescue (as :func:`primal.rescue.policy_step_share`;
+        a missing move counts as nobody's)."""
+        policy = total = 0
+        for r in self.robots.values():
+            p, t = r.at_arrival if r.cell == r.goal and r.at_arrival is not None else (r.policy_steps, r.decided_steps)
+            policy, total = policy + p, total + t
+        return policy / total if total else 1.0
+
     def summary(self, **extra) -> dict:
         """The episode summary: solved, steps, the robots' final cells and goals, and counters."""
         robots = []
@@ -422,6 +569,8 @@ class FleetSim:
             "failed_moves": sum(r["failed_moves"] for r in robots),
             "missing_moves": sum(r["missing_moves"] for r in robots),
             "rejected_moves": self.rejected_moves,
+            "rescues": list(self.rescues),
+            "policy_step_share": self.policy_step_share(),
             "robots": robots,
         }
         out.update(extra)

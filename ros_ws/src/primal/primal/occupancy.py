@@ -43,6 +43,11 @@ def grid_from_occupancy(values, width: int, height: int, where: str = "map") -> 
     data = np.asarray(values, dtype=np.int16)
     if data.size != width * height:
         raise InputError(where, f"data holds {data.size} cells, width x height is {width * height}")
+    bad = np.nonzero((data < UNKNOWN) | (data > OCCUPIED))[0]
+    if len(bad):
+        i = int(bad[0])
+        raise InputError(where, f"{len(bad)} values outside -1..100, the first {int(data[i])} "
+                                f"at cell {(i % width, i // width)}")
     return (data != FREE).reshape(height, width)
 
 

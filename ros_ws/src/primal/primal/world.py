@@ -174,6 +174,10 @@ class GridWorld:
         n = self.num_agents
         if actions.shape != (n,):
             raise ValueError(f"expected {n} actions, got shape {actions.shape}")
+        # Checked before any agent moves: a bad action must not leave the step half executed.
+        bad = np.nonzero((actions < 0) | (actions >= NUM_ACTIONS))[0]
+        if len(bad):
+            raise ValueError(f"agent {bad[0]}: action {actions[bad[0]]} is not in 0..{NUM_ACTIONS - 1}")
         if order is not None:
             order = np.asarray(order, dtype=np.int64)
             if not np.array_equal(np.sort(order), np.arange(n)):
@@ -198,8 +202,6 @@ class GridWorld:
             if a == STAY:
                 rewards[i] = r.stay_on_goal if np.array_equal(here, self.goals[i]) else r.stay_off_goal
                 continue
-            if not 0 <= a < NUM_ACTIONS:
-                raise ValueError(f"agent {i}: action {a} is not in 0..{NUM_ACTIONS - 1}")
             target = here + DELTAS[a]
             back = self.training and np.array_equal(target, self.previous[i]) and not np.array_equal(here, self.previous[i])
             if back or not self._free_for(i, target):

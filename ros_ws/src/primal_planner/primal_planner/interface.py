@@ -8,6 +8,9 @@ namespace, and remaps apply:
 - ``fleet/state`` (primal_msgs/FleetState): reliable, volatile, depth 10,
   one message per fleet step.
 - ``<robot_id>/move`` (primal_msgs/GridMove): reliable, volatile, depth 10.
+- ``<robot_id>/command`` (GridMove, sim -> bridge), ``<robot_id>/report`` (RobotState, bridge -> sim):
+  physical robots, same QoS.
+- ``fleet/rescue`` (primal_msgs/FleetRescue, rescue planner -> sim): reliable, volatile, depth 10.
 - services ``fleet/add_robot``, ``fleet/remove_robot``, ``fleet/set_goal``.
 """
 
@@ -25,6 +28,7 @@ from primal.policy.fleet_decider import Decision, RobotView
 
 MAP_TOPIC = "map"
 STATE_TOPIC = "fleet/state"
+RESCUE_TOPIC = "fleet/rescue"
 ADD_ROBOT_SERVICE = "fleet/add_robot"
 REMOVE_ROBOT_SERVICE = "fleet/remove_robot"
 SET_GOAL_SERVICE = "fleet/set_goal"
@@ -43,6 +47,18 @@ MOVE_SUB_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
 
 def move_topic(robot_id: str) -> str:
     return f"{robot_id}/move"
+
+
+# A physical robot's bridge (primal_sim agv_bridge) and the sim: the sim sends each move it executed for
+# the robot on <robot_id>/command (GridMove, step = the fleet step); the bridge reports the robot's
+# confirmed cell and status on <robot_id>/report (RobotState, last_update_step = the step of the last
+# command that ended), periodically and when a command ends.  Both MOVE_QOS.
+def command_topic(robot_id: str) -> str:
+    return f"{robot_id}/command"
+
+
+def report_topic(robot_id: str) -> str:
+    return f"{robot_id}/report"
 
 
 def grid_to_map_msg(grid: np.ndarray, resolution: float = 1.0, origin=(0.0, 0.0, 0.0), stamp=None):
@@ -65,6 +81,11 @@ def grid_to_map_msg(grid: np.ndarray, resolution: float = 1.0, origin=(0.0, 0.0,
 
 def map_msg_to_grid(msg) -> np.ndarray:
     """The bool grid of an OccupancyGrid (only cells known free, value 0, are free); InputError if malformed."""
+    from primal.errors import InputError
+
+    resolution = float(msg.info.resolution)
+    if not (math.isfinite(resolution) and resolution > 0):
+        raise InputError("map", f"resolution {resolution} must be a positive number")
     return grid_from_occupancy(msg.data, int(msg.info.width), int(msg.info.height), where="map")
 
 

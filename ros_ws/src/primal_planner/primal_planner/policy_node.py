@@ -12,6 +12,7 @@ from nav_msgs.msg import OccupancyGrid
 from primal_msgs.msg import FleetState, GridMove
 
 from primal.errors import InputError
+from primal.fleet import RESCUE
 from primal.policy.fleet_decider import FleetDecider, RobotView
 
 from .interface import (
@@ -131,7 +132,11 @@ class PolicyPlannerNode(Node):
         robots = robot_views(msg)
         if self.decider.last_step != int(msg.step):
             self._outbox.clear()  # held moves are for an older step
-        decisions, warnings = self.decider.decide(int(msg.step), robots, self.controlled(robots))
+        # Robots the rescue planner commands in this state are its alone (primal.fleet.FleetSim.set_rescue);
+        # leaving them out also drops their memory, so the policy restarts them from the zero state.
+        rescued = {r.robot_id for r in msg.robots if r.planner == RESCUE}
+        controlled = [rid for rid in self.controlled(robots) if rid not in rescued]
+        decisions, warnings = self.decider.decide(int(msg.step), robots, controlled)
         for w in warnings:
             self.get_logger().warning(f"fleet state {msg.step}: {w}")
         stamp = self.get_clock().now().to_msg()

@@ -18,3 +18,7 @@
     exit_when_done: true      # exit once the episode ended
     summary_path: ""          # episode summary JSON
     event_log_path: ""        # JSONL: one line per step and per fleet change
+    physical_robots: ""       # comma-separated ids of spawned robots that are physical; step 1 waits for their agv_bridge
+    physical_timeout_s: 10.0  # longest wait for a physical robot to arrive; then it is put back and held STALLED
+    physical_stale_s: 3.0     # a bridged robot with no report for this long is held STALE
+    resume_from: ""           # event log of an earlier run: a restarted sim carries on from its last step

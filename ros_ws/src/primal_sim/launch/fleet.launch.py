@@ -29,22 +29,26 @@ ARGUMENTS = {
     "decision_mode": ("", "greedy or sample (empty: the model's)"),
     "step_timeout": ("1.0", "longest wait for a step's moves, seconds"),
     "fleet_planner": ("false", "one batched fleet_planner_node instead of one planner_node per robot"),
+    "physical": ("0", "the first K robots are physical: an emulated_agv and an agv_bridge each"),
+    "rescue": ("false", "run the rescue planner: LaCAM finishes the scene when the policy stalls"),
+    "stall_steps": ("16", "with rescue: steps without a new robot on goal that count as a stall"),
 }
 
 
 def _nodes(context):
-    from primal_sim.bringup import node_parameters
+    from primal_sim.bringup import node_executable, node_parameters
 
     arg = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
     nodes = node_parameters(
         arg["map"], arg["scen"], int(arg["agents"]), fleet_planner=arg["fleet_planner"].lower() in ("true", "1"),
         max_steps=int(arg["max_steps"]), seed=int(arg["seed"]), model_path=arg["model"],
         decision_mode=arg["decision_mode"], summary_path=arg["summary"], event_log_path=arg["event_log"],
-        step_timeout_s=float(arg["step_timeout"]))
+        step_timeout_s=float(arg["step_timeout"]), physical=int(arg["physical"]),
+        rescue=arg["rescue"].lower() in ("true", "1"), stall_steps=int(arg["stall_steps"]))
     sim = Node(package="primal_sim", executable="sim_node", name="sim_node",
                parameters=[nodes.pop("sim_node")], output="screen")
     planners = [
-        Node(package="primal_planner", executable="fleet_planner_node" if name == "fleet_planner_node" else "planner_node",
+        Node(package=node_executable(name)[0], executable=node_executable(name)[1],
              name=name, parameters=[params], output="screen")
         for name, params in nodes.items()
     ]

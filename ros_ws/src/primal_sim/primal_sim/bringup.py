@@ -1,8 +1,14 @@
 """``fleet_bringup``: a whole scene with one command, stopped cleanly.
 
 Starts ``sim_node`` and one ``planner_node`` process per robot (as on real
-robots), or one batched ``fleet_planner_node`` with ``--fleet-planner``;
-waits for the sim to end its episode, then stops the planners.  Ctrl-C
+robots), or one batched ``fleet_planner_node`` with ``--fleet-planner``, and with
+``--rescue`` the ``rescue_planner`` (LaCAM takes over when the policy stalls);
+waits for the sim to end its episode, then stops the planners.  With
+``--physical K`` the scenario's first K robots are physical: each gets an
+``emulated_agv`` (the stand-in robot) and an ``agv_bridge``.  ``--join``
+adds robots through ``fleet/add_robot`` at a given step, each with its own
+planner.  ``--rrd`` runs ``fleet_viz`` headless into a recording, stopped
+with SIGINT at the end so the file is complete.  Ctrl-C
 (SIGINT) or SIGTERM stops every child (SIGINT, then SIGKILL after a grace
 period); children also get SIGTERM should this process die.  Exits 0 once
 the scene ran, solved or not; the summary is the sim's (``--summary``).
@@ -25,8 +31,10 @@ import time
 
 from primal.errors import InputError
 from primal.fleet import robots_from_scen
+from primal.fleet_rescue import DEFAULT_STALL_STEPS
 from primal.occupancy import load_map
 
+RESCUE_NODE = "rescue_planner"
 # SIGINT lets rclpy shut down and release its shared memory; past this, SIGKILL.
 STOP_GRACE_S = 5.0
 POLL_S = 0.1
@@ -35,25 +43,68 @@ POLL_S = 0.1
 def node_parameters(map_path: str, scen_path: str, agents: int = 0, *, fleet_planner: bool = False,
                     max_steps: int = 256, seed: int = 0, model_path: str = "", decision_mode: str = "",
                     summary_path: str = "", event_log_path: str = "", step_timeout_s: float = 1.0,
-                    wait_for_planners_s: float = 60.0) -> dict[str, dict]:
+                    wait_for_planners_s: float = 60.0, rescue: bool = False,
+                    stall_steps: int = DEFAULT_STALL_STEPS, physical: int = 0, agv_speed: float = 2.0,
+                    agv_latency_s: float = 0.1) -> dict[str, dict]:
     """``{node name: parameters}`` of every node of a scene; the scene is checked first (InputError).
 
     Shared by ``fleet_bringup`` and ``launch/fleet.launch.py``.  Planner nodes
-    are named ``planner_<robot_id>``.
+    are named ``planner_<robot_id>``; with ``rescue`` a ``rescue_planner`` node joins them.
+    The first ``physical`` robots get ``emulated_agv_<robot_id>`` and
+    ``agv_bridge_<robot_id>`` nodes (executables: :func:`node_executable`).
     """
-    specs = robots_from_scen(scen_path, load_map(map_path).grid, agents or None)
+    grid_map = load_map(map_path)
+    specs = robots_from_scen(scen_path, grid_map.grid, agents or None)
     ids = [s.robot_id for s in specs]
+    if not 0 <= physical <= len(ids):
+        raise InputError("--physical", f"{physical} physical robots asked for, the scene has {len(ids)}")
     policy = {"model_path": model_path, "decision_mode": decision_mode, "seed": seed}
     nodes = {"sim_node": {
         "map_path": os.path.abspath(map_path), "scen_path": os.path.abspath(scen_path), "agents": len(ids),
         "seed": seed, "max_steps": max_steps, "summary_path": summary_path, "event_log_path": event_log_path,
         "step_timeout_s": float(step_timeout_s), "wait_for_planners_s": float(wait_for_planners_s),
     }}
+    if physical:
+        nodes["sim_node"]["physical_robots"] = ",".join(ids[:physical])
+    for i, s in enumerate(specs[:physical]):
+        nodes[f"emulated_agv_{s.robot_id}"] = {
+            "robot_id": s.robot_id, "start_x": (s.cell[0] + 0.5) * grid_map.resolution,
+            "start_y": (s.cell[1] + 0.5) * grid_map.resolution, "max_speed": float(agv_speed),
+            "latency_s": float(agv_latency_s), "seed": seed + i}
+        nodes[f"agv_bridge_{s.robot_id}"] = {"robot_id": s.robot_id}
     if fleet_planner:
         nodes["fleet_planner_node"] = {"robot_ids": ids, **policy}
     else:
         nodes.update({f"planner_{rid}": {"robot_id": rid, **policy} for rid in ids})
+    if rescue:
+        nodes[RESCUE_NODE] = {"stall_steps": stall_steps, "max_steps": max_steps, "seed": seed}
     return nodes
+
+
+# Node name prefix -> (package, executable); the rest are planner_<robot_id>.
+_EXECUTABLES = {"sim_node": ("primal_sim", "sim_node"), "fleet_planner_node": ("primal_planner", "fleet_planner_node"),
+                RESCUE_NODE: ("primal_sim", RESCUE_NODE), "emulated_agv_": ("primal_sim", "emulated_agv"),
+                "agv_bridge_": ("primal_sim", "agv_bridge")}
+
+
+def node_executable(node_name: str) -> tuple[str, str]:
+    """The (package, executable) of a node of :func:`node_parameters`."""
+    for prefix, exe in _EXECUTABLES.items():
+        if node_name.startswith(prefix):
+            return exe
+    return ("primal_planner", "planner_node")
+
+
+def parse_join(text: str) -> tuple[int, str, tuple[int, int], tuple[int, int]]:
+    """``ID:X,Y:GX,GY@STEP`` -> (step, id, cell, goal)."""
+    try:
+        spec, step = text.split("@")
+        rid, cell, goal = spec.split(":")
+        cx, cy = (int(v) for v in cell.split(","))
+        gx, gy = (int(v) for v in goal.split(","))
+        return int(step), rid, (cx, cy), (gx, gy)
+    except ValueError:
+        raise InputError(f"--join {text}", "expected ID:X,Y:GX,GY@STEP") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -61,12 +112,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map", required=True, help="MovingAI .map or Nav2 map .yaml")
     p.add_argument("--scen", required=True, help="MovingAI .scen with the robots' starts and goals")
     p.add_argument("--agents", type=int, default=0, metavar="N", help="the scenario's first N agents (default: all)")
-    p.add_argument("--physical", type=int, default=0, metavar="K", help="K of the robots are physical AGVs")
+    p.add_argument("--physical", type=int, default=0, metavar="K",
+                   help="the first K robots are physical: an emulated_agv and an agv_bridge each")
+    p.add_argument("--agv-speed", type=float, default=2.0, metavar="M/S", help="the emulated AGVs' speed limit")
+    p.add_argument("--join", action="append", default=[], metavar="ID:X,Y:GX,GY@STEP",
+                   help="add a simulated robot at cell X,Y with goal GX,GY once the fleet reaches STEP")
     p.add_argument("--max-steps", type=int, default=256, metavar="T", help="episode length cap (default 256)")
     p.add_argument("--seed", type=int, default=0, metavar="K", help="seed of the sim's move order and sampled decisions")
     p.add_argument("--summary", metavar="OUT.json", help="write the sim's episode summary here")
-    p.add_argument("--rrd", metavar="OUT.rrd", help="Rerun recording (not built yet: accepted and ignored)")
-    p.add_argument("--headless", action="store_true", help="no viewer (the only mode so far)")
+    p.add_argument("--rrd", metavar="OUT.rrd", help="write a Rerun recording of the run (fleet_viz, headless)")
+    p.add_argument("--headless", action="store_true", help="no viewer window (the only mode)")
     p.add_argument("--fleet-planner", action="store_true", help="one batched fleet planner instead of one per robot")
     p.add_argument("--model", default="", metavar="PATH", help="model file (default: the shipped model)")
     p.add_argument("--decision-mode", choices=("greedy", "sample"), default="",
@@ -74,6 +129,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step-timeout", type=float, default=1.0, metavar="S", help="longest wait for a step's moves")
     p.add_argument("--wait-for-planners", type=float, default=60.0, metavar="S",
                    help="longest wait for every planner's first move")
+    p.add_argument("--rescue", action="store_true",
+                   help="run the rescue planner: LaCAM finishes the scene when the policy stalls")
+    p.add_argument("--stall-steps", type=int, default=DEFAULT_STALL_STEPS, metavar="N",
+                   help=f"with --rescue: steps without a new robot on goal that count as a stall (default {DEFAULT_STALL_STEPS})")
     p.add_argument("--event-log", default="", metavar="OUT.jsonl", help="the sim's per-step event log")
     return p
 
@@ -130,12 +189,10 @@ def say(msg: str) -> None:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    if args.physical:
-        say("physical robots come with the agv_bridge (not built yet)")
+    if args.stall_steps < 1:
+        say("error: --stall-steps must be >= 1")
         return 2
-    if args.rrd:
-        say(f"note: --rrd {args.rrd} ignored: the Rerun recording comes with the viewer (not built yet)")
-    for name in ("agents", "max_steps"):
+    for name in ("agents", "max_steps", "physical"):
         if getattr(args, name) < 0:
             say(f"error: --{name.replace('_', '-')} must be >= 0")
             return 2
@@ -148,9 +205,12 @@ def main(argv=None) -> int:
                 seed=args.seed, model_path=os.path.abspath(args.model) if args.model else "",
                 decision_mode=args.decision_mode, summary_path=summary_path,
                 event_log_path=os.path.abspath(args.event_log) if args.event_log else "",
-                step_timeout_s=args.step_timeout, wait_for_planners_s=args.wait_for_planners)
-            sim_exe = _executable("primal_sim", "sim_node")
-            planner_exe = _executable("primal_planner", "fleet_planner_node" if args.fleet_planner else "planner_node")
+                step_timeout_s=args.step_timeout, wait_for_planners_s=args.wait_for_planners, rescue=args.rescue,
+                stall_steps=args.stall_steps, physical=args.physical, agv_speed=args.agv_speed)
+            joins = sorted(parse_join(j) for j in args.join)
+            exes = {name: _executable(*node_executable(name)) for name in nodes}
+            join_exe = _executable("primal_planner", "planner_node")
+            viz_exe = _executable("primal_sim", "fleet_viz") if args.rrd else None
         except InputError as e:
             say(f"error: {e}")
             return 2
@@ -164,16 +224,31 @@ def main(argv=None) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda signum, frame: stop_signal.append(signum))
 
-        def start(exe: str, node_name: str) -> subprocess.Popen:
+        def start(exe: str, node_name: str, *params: str) -> subprocess.Popen:
             cmd = [exe, "--ros-args", "-r", f"__node:={node_name}", "--params-file", params_file]
+            cmd += [a for p in params for a in ("-p", p)]
             return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
 
-        planners = {name: start(planner_exe, name) for name in nodes if name != "sim_node"}
-        procs = dict(planners)
-        procs["sim_node"] = sim = start(sim_exe, "sim_node")
-        say(f"started sim_node and {len(planners)} planner process(es) for {nodes['sim_node']['agents']} robots")
+        procs = {}
+        if viz_exe:
+            # First, so that it records from state 0 on.
+            procs["fleet_viz"] = subprocess.Popen([viz_exe, "--rrd", os.path.abspath(args.rrd)],
+                                                  stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+        planners = {name: start(exes[name], name) for name in nodes if name != "sim_node"}
+        procs.update(planners)
+        procs["sim_node"] = sim = start(exes["sim_node"], "sim_node")
+        agv_nodes = 2 * args.physical
+        say(f"started sim_node and {len(planners) - args.rescue - agv_nodes} planner process(es) for {nodes['sim_node']['agents']} robots"
+            + (" and the rescue planner" if args.rescue else "")
+            + (f"; {args.physical} of them physical (emulated_agv + agv_bridge)" if args.physical else ""))
+        joiner = _Joiner(joins) if joins else None
 
         while sim.poll() is None:
+            if joiner is not None:
+                for rid in joiner.poll():
+                    planners[f"planner_{rid}"] = procs[f"planner_{rid}"] = start(
+                        join_exe, f"planner_{rid}", f"robot_id:={rid}")
+                    say(f"{rid} joined the fleet at step {joiner.step}; started its planner")
             if stop_signal:
                 say("interrupted: stopping the scene")
                 _stop(procs, first_wait_s=1.0)
@@ -183,7 +258,12 @@ def main(argv=None) -> int:
                 say(f"error: {dead[0]} exited with status {planners[dead[0]].returncode}; stopping the scene")
                 _stop(procs)
                 return 1
-            time.sleep(POLL_S)
+            if joiner is None:
+                time.sleep(POLL_S)
+        if joiner is not None:
+            joiner.close()
+        if viz_exe:
+            time.sleep(1.0)  # the last state on its way to the recorder
         _stop(procs)
         if sim.returncode != 0:
             say(f"error: sim_node exited with status {sim.returncode}")
@@ -197,7 +277,64 @@ def main(argv=None) -> int:
         say(f"{'solved' if summary['solved'] else 'not solved'} after {summary['steps']} steps: "
             f"{summary['on_goal']}/{summary['num_robots']} robots on goal"
             + (f"; summary {summary_path}" if args.summary else ""))
+        if args.rrd:
+            say(f"Rerun recording {os.path.abspath(args.rrd)} (replay: rerun {args.rrd})")
         return 0
+
+
+class _Joiner:
+    """Adds the ``--join`` robots through ``fleet/add_robot`` when the fleet state reaches their step."""
+
+    def __init__(self, joins):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        from primal_msgs.msg import FleetState
+        from primal_msgs.srv import AddRobot
+
+        from primal_planner.interface import ADD_ROBOT_SERVICE, STATE_QOS, STATE_TOPIC
+
+        self._rclpy = rclpy
+        self.context = rclpy.context.Context()
+        # No rclpy signal handlers: fleet_bringup's own stop the scene.
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("fleet_bringup_joiner", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.todo = list(joins)
+        self.step = 0
+        self.future = None
+        self._request = AddRobot.Request
+        self.client = self.node.create_client(AddRobot, ADD_ROBOT_SERVICE)
+        self.node.create_subscription(FleetState, STATE_TOPIC, self._on_state, STATE_QOS)
+
+    def _on_state(self, msg) -> None:
+        self.step = max(self.step, int(msg.step))
+
+    def poll(self) -> list[str]:
+        """Spin a little; the ids added since the last call."""
+        from primal_msgs.msg import GridCell
+
+        self.executor.spin_once(timeout_sec=POLL_S)
+        added = []
+        if self.future is not None and self.future.done():
+            (_, rid, _, _), result = self.todo.pop(0), self.future.result()
+            self.future = None
+            if result.success:
+                added.append(rid)
+            else:
+                say(f"add_robot {rid} refused: {result.message}")
+        if self.future is None and self.todo and self.step >= self.todo[0][0] and self.client.service_is_ready():
+            _, rid, cell, goal = self.todo[0]
+            self.future = self.client.call_async(self._request(
+                robot_id=rid, kind=0, cell=GridCell(x=cell[0], y=cell[1]), goal=GridCell(x=goal[0], y=goal[1])))
+        return added
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """``fleet_viz``: the fleet in Rerun, a ROS adapter over :class:`primal_sim.rerun_log.FleetRecorder`.
 
-Subscribes to ``map`` (reliable, transient local), ``fleet/state`` and every
+Subscribes to ``map`` (reliable, transient local), ``fleet/state``, ``fleet/rescue``
+(a text line per rescue planner claim or hand-back, at ``/fleet/rescue``) and every
 robot's ``<robot_id>/move`` (robots' topics are subscribed to as they appear in
 the fleet state) and logs them on the ``step`` timeline and, from the header
 stamps, ``ros_time``.  Sinks: an .rrd file, a spawned native viewer, a hosted
@@ -24,10 +25,12 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from nav_msgs.msg import OccupancyGrid
-from primal_msgs.msg import FleetState, GridMove
+from primal_msgs.msg import FleetRescue, FleetState, GridMove
 
 from primal.errors import InputError
-from primal_planner.interface import MAP_QOS, MAP_TOPIC, MOVE_QOS, STATE_QOS, STATE_TOPIC, move_topic, run_node
+from primal_planner.interface import (
+    MAP_QOS, MAP_TOPIC, MOVE_QOS, RESCUE_TOPIC, STATE_QOS, STATE_TOPIC, map_msg_to_grid, move_topic, run_node,
+)
 from primal_sim.rerun_log import DEFAULT_PORT, FleetRecorder, RobotSnapshot
 
 PARAMETERS = {
@@ -76,16 +79,19 @@ class FleetVizNode(Node):
         self._pending_states: deque[FleetState] = deque(maxlen=STATES_KEPT)
         self.create_subscription(OccupancyGrid, MAP_TOPIC, self.on_map, MAP_QOS)
         self.create_subscription(FleetState, STATE_TOPIC, self.on_state, STATE_QOS)
+        self.create_subscription(FleetRescue, RESCUE_TOPIC, self.on_rescue, STATE_QOS)
 
     def _stamp(self, header) -> int:
         # Unstamped messages get the time they arrived, so latency and ros_time still mean something.
         return stamp_ns(header.stamp) or self.get_clock().now().nanoseconds
 
     def on_map(self, msg: OccupancyGrid) -> None:
-        w, h = int(msg.info.width), int(msg.info.height)
-        if w <= 0 or h <= 0 or len(msg.data) != w * h:
-            self.get_logger().warning(f"ignored map: {len(msg.data)} cells for width {w} x height {h}")
+        try:
+            map_msg_to_grid(msg)  # the planners' checks: a map they ignore is not drawn either
+        except InputError as e:
+            self.get_logger().warning(f"ignored map: {e}")
             return
+        w, h = int(msg.info.width), int(msg.info.height)
         q = msg.info.origin.orientation
         yaw = float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
         values = np.asarray(msg.data, dtype=np.int8).reshape(h, w)
@@ -114,6 +120,11 @@ class FleetVizNode(Node):
         # Moves for the next step that came before this state can be drawn now.
         if step + 1 in self._moves:
             self.recorder.log_moves(step + 1, self._moves[step + 1])
+
+    def on_rescue(self, msg: FleetRescue) -> None:
+        # A text line on the timeline: when, for whom, and how long the plan is.
+        self.recorder.log_rescue(int(msg.step), list(msg.robot_ids), msg.reason, int(msg.planned_steps),
+                                 float(msg.runtime_s), self._stamp(msg.header))
 
     def on_move(self, topic_robot_id: str, msg: GridMove) -> None:
         if msg.robot_id != topic_robot_id:

@@ -20,7 +20,7 @@ from __future__ import annotations
 import os
 import socket
 from collections import deque
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -334,6 +334,20 @@ class FleetRecorder:
                                                  vectors=np.array(vectors, dtype=np.float32).reshape(-1, 2),
                                                  colors=[MOVE_COLOR], radii=1.5 * LINE_RADIUS, draw_order=40.0))
         return len(origins)
+
+    def log_rescue(self, step: int, robot_ids: Sequence[str], reason: str, planned_steps: int = 0,
+                   runtime_s: float = 0.0, stamp: int | None = None) -> None:
+        """A rescue planner's claim (or hand-back, no robots) decided on ``step``: a line at ``/fleet/rescue``
+        and the count of robots under rescue at ``/metrics/under_rescue``."""
+        self._set_time(step, stamp)
+        ids = list(robot_ids)
+        if ids:
+            text = (f"rescue ({reason}) at step {step}: {planned_steps} planned steps in {runtime_s:.3f} s "
+                    f"for {len(ids)} robots: {', '.join(ids)}")
+        else:
+            text = f"rescue ended ({reason}) at step {step}: robots handed back"
+        self.rec.log("/fleet/rescue", rr.TextLog(text, level=rr.TextLogLevel.WARN if ids else rr.TextLogLevel.INFO))
+        self.log_metrics(step, stamp, under_rescue=len(ids))
 
     def log_metrics(self, step: int, stamp: int | None = None, **scalars: float | None) -> None:
         """Scalars at ``/metrics/<name>`` on ``step``; a None value is left out."""

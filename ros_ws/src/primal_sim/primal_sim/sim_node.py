@@ -3,13 +3,28 @@
 Publishes ``map`` once (transient local) and ``fleet/state`` after every
 executed step (step 0: the starting cells); takes each robot's moves on
 ``<robot_id>/move``; serves ``fleet/add_robot``, ``fleet/remove_robot`` and
-``fleet/set_goal``.  After state k it waits for every robot's move for step
+``fleet/set_goal``; takes the rescue planner's claims on ``fleet/rescue``
+(:meth:`primal.fleet.FleetSim.set_rescue`).  After state k it waits for every robot's move for step
 k + 1 until ``step_timeout_s`` (a missing move is STAY), resolves the step
 and publishes state k + 1.  Before step 1 it repeats state 0 until every
 robot has answered or ``wait_for_planners_s`` passed, so planners that start
 late miss nothing.  Ends when every robot is on its goal
 (``stop_when_solved``) or after ``max_steps``, writing ``summary_path`` (JSON)
 and ``event_log_path`` (JSONL, one line per step and per fleet change).
+
+Physical robots (kind physical) whose ``agv_bridge`` reports on
+``<robot_id>/report`` confirm their moves: after resolving a step the sim
+sends each such robot's executed move on ``<robot_id>/command`` and publishes
+the next state only when every one of them reported arriving, at most
+``physical_timeout_s``; one that did not arrive is put back on the cell it
+left and held there STALLED (no robot may enter that cell during the step).
+A bridge reporting lost/stale/stalled, or silent for ``physical_stale_s``,
+holds its robot as an obstacle until it reports the robot fine on its cell.
+
+A sim restarted with ``resume_from`` (an earlier run's event log; it may be
+its own ``event_log_path``, then appended to) carries on from the last step
+that log holds, after one step in which no robot moves: the planners see
+the step count go on and resume.
 
     ros2 run primal_sim sim_node --ros-args -p map_path:=maps/a.map -p scen_path:=maps/a.scen -p agents:=8
 """
@@ -28,7 +43,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from nav_msgs.msg import OccupancyGrid
-from primal_msgs.msg import FleetState, GridCell, GridMove, RobotState
+from primal_msgs.msg import FleetRescue, FleetState, GridCell, GridMove, RobotState
 from primal_msgs.srv import AddRobot, RemoveRobot, SetGoal
 
 from primal.errors import InputError
@@ -36,8 +51,10 @@ from primal.fleet import FleetSim, read_fleet_yaml, robots_from_scen
 from primal.occupancy import load_map
 from primal_planner.interface import (
     ADD_ROBOT_SERVICE, FRAME_ID, MAP_QOS, MAP_TOPIC, MOVE_QOS, MOVE_SUB_EVENTS, REMOVE_ROBOT_SERVICE, SET_GOAL_SERVICE,
-    STATE_QOS, STATE_TOPIC, grid_to_map_msg, move_topic, run_node,
+    RESCUE_TOPIC, STATE_QOS, STATE_TOPIC, command_topic, grid_to_map_msg, move_topic, report_topic, run_node,
 )
+from primal.fleet import KIND_PHYSICAL, STATUS_LOST, STATUS_STALE, STATUS_STALLED
+from primal.fleet_resume import fleet_at_end
 
 # How often state 0 is repeated while waiting for the planners.
 STATE0_REPEAT_S = 0.5
@@ -45,6 +62,8 @@ STATE0_REPEAT_S = 0.5
 TICK_S = 0.01
 # Refused moves and missing robots named in the log per tick; the rest are counted (all are in the event log).
 REPORTED_PER_TICK = 5
+# Refused moves are logged at most this often (a flood must not become a log flood).
+REJECTED_REPORT_S = 1.0
 
 PARAMETERS = {
     # name: (default, description)
@@ -63,6 +82,10 @@ PARAMETERS = {
     "exit_when_done": (True, "exit the process once the episode ended"),
     "summary_path": ("", "episode summary JSON written at the end"),
     "event_log_path": ("", "JSONL log of every step and fleet change"),
+    "resume_from": ("", "event log of an earlier run: carry on from its last step (its robots, cells, goals)"),
+    "physical_robots": ("", "comma-separated ids of spawned robots that are physical; step 1 waits for their bridges"),
+    "physical_timeout_s": (10.0, "longest wait for a physical robot to arrive; then it is held STALLED where it was"),
+    "physical_stale_s": (3.0, "a bridged robot with no report for this long is held STALE"),
 }
 
 
@@ -98,25 +121,46 @@ class SimNode(Node):
             specs += [(s, p["scen_path"]) for s in scen]
         if p["fleet_path"]:
             specs += [(s, p["fleet_path"]) for s in read_fleet_yaml(p["fleet_path"])]
+        if p["resume_from"]:
+            # A restarted sim: the fleet as the last executed step left it, in place of scen/fleet files.
+            step, resumed = fleet_at_end(p["resume_from"])
+            specs = [(s, p["resume_from"]) for s in resumed]
+            self.sim.step = step
         self._move_subs: dict[str, object] = {}
+        self._physical_ids = [r for r in p["physical_robots"].replace(" ", "").split(",") if r]
+        # Physical robots: their report subscription and command publisher, the last report's time (once
+        # bridged) and the moves they are carrying out (robot id -> step).
+        self._bridge_io: dict[str, tuple] = {}
+        self._report_at: dict[str, float] = {}
+        self._pending: dict[str, int] = {}
+        self._reports: dict[str, RobotState] = {}
+        self._physical_deadline = 0.0
         for s, source in specs:
             try:
-                self.sim.add_robot(s.robot_id, s.cell, s.goal, s.kind)
+                kind = KIND_PHYSICAL if s.robot_id in self._physical_ids else s.kind
+                self.sim.add_robot(s.robot_id, s.cell, s.goal, kind)
             except InputError as e:
                 raise InputError(source, str(e)) from None
             self._subscribe(s.robot_id)
-        self._events_file = open(p["event_log_path"], "w", encoding="utf-8") if p["event_log_path"] else None
+        resuming_own_log = (p["resume_from"] and os.path.exists(p["event_log_path"])
+                            and os.path.samefile(p["resume_from"], p["event_log_path"]))
+        self._events_file = (open(p["event_log_path"], "a" if resuming_own_log else "w", encoding="utf-8")
+                             if p["event_log_path"] else None)
 
         self.finished = Future()
         self.done_reason: str | None = None
-        self._rejected: list[str] = []  # refused moves not yet logged
+        self._rejected: list[str] = []  # refused moves not yet logged (the first REPORTED_PER_TICK)
+        self._rejected_more = 0  # and how many more
+        self._rejected_reported_at = 0.0
         # From publishing state k (k >= 1) to the last expected move for k + 1, per step; and steps that timed out.
         self._latencies: list[float] = []
         self._timeouts = 0
         self._published_at = 0.0
+        self._step_unpublished = False  # resolved, waiting for physical robots to arrive
         self.map_pub = self.create_publisher(OccupancyGrid, MAP_TOPIC, MAP_QOS)
         self.state_pub = self.create_publisher(FleetState, STATE_TOPIC, STATE_QOS)
         self.create_service(AddRobot, ADD_ROBOT_SERVICE, self.on_add_robot)
+        self.create_subscription(FleetRescue, RESCUE_TOPIC, self.on_rescue, STATE_QOS)
         self.create_service(RemoveRobot, REMOVE_ROBOT_SERVICE, self.on_remove_robot)
         self.create_service(SetGoal, SET_GOAL_SERVICE, self.on_set_goal)
         self.map_pub.publish(grid_to_map_msg(grid_map.grid, grid_map.resolution, grid_map.origin,
@@ -125,6 +169,11 @@ class SimNode(Node):
         self.get_logger().info(f"map {p['map_path']} ({w}x{h}), {len(specs)} robots, seed {p['seed']}")
 
         self.sim.start()
+        if p["resume_from"]:
+            # The planners decided the logged step already (and would not again): one step in which nobody
+            # moves, then they carry on from its state.
+            self.sim.advance()
+        self._first_step = self.sim.step  # 0, or the step a resumed run carries on from
         now = time.monotonic()
         self._deadline = now + p["wait_for_planners_s"]
         self._not_before = now + p["step_period_s"]
@@ -138,7 +187,8 @@ class SimNode(Node):
     def _check_parameters(p: dict) -> None:
         if not p["map_path"]:
             raise InputError("map_path", "parameter is required (-p map_path:=<file.map or map.yaml>)")
-        for name in ("step_timeout_s", "step_period_s", "wait_for_planners_s", "resolution"):
+        for name in ("step_timeout_s", "step_period_s", "wait_for_planners_s", "resolution", "physical_timeout_s",
+                     "physical_stale_s"):
             v = p[name]
             if not isinstance(v, float) or not math.isfinite(v) or v < 0 or (name == "resolution" and v == 0):
                 raise InputError(name, f"must be a {'positive' if name == 'resolution' else 'non-negative'} number, got {v!r}")
@@ -153,11 +203,93 @@ class SimNode(Node):
         self._move_subs[robot_id] = self.create_subscription(
             GridMove, move_topic(robot_id), lambda msg, rid=robot_id: self.on_move(rid, msg), MOVE_QOS,
             event_callbacks=MOVE_SUB_EVENTS)
+        if self.sim.robots[robot_id].kind == KIND_PHYSICAL:
+            self._bridge_io[robot_id] = (
+                self.create_subscription(RobotState, report_topic(robot_id),
+                                         lambda msg, rid=robot_id: self.on_report(rid, msg), MOVE_QOS),
+                self.create_publisher(GridMove, command_topic(robot_id), MOVE_QOS))
 
     def _unsubscribe(self, robot_id: str) -> None:
         sub = self._move_subs.pop(robot_id, None)
         if sub is not None:
             self.destroy_subscription(sub)
+        io = self._bridge_io.pop(robot_id, None)
+        if io is not None:
+            self.destroy_subscription(io[0])
+            self.destroy_publisher(io[1])
+        for d in (self._report_at, self._pending, self._reports):
+            d.pop(robot_id, None)
+
+    # --- physical robots ------------------------------------------------------------
+    def on_report(self, robot_id: str, msg: RobotState) -> None:
+        if self.done_reason is not None or robot_id not in self.sim.robots or msg.robot_id != robot_id:
+            return
+        if robot_id not in self._report_at:
+            self.sim.set_confirms_moves(robot_id)
+            self.get_logger().info(f"{robot_id}: its bridge reports (status {msg.status}, cell {_cell(msg.cell)})")
+        self._report_at[robot_id] = time.monotonic()
+        self._reports[robot_id] = msg
+        if robot_id in self._pending:
+            self._tick()
+        else:
+            self._apply_report(robot_id, msg)
+
+    def _apply_report(self, robot_id: str, msg: RobotState) -> None:
+        """A report between moves: hold the robot on a bad one, release it on a good one on its cell."""
+        cell = self.sim.robots[robot_id].cell
+        if msg.status in (STATUS_LOST, STATUS_STALE, STATUS_STALLED):
+            self.sim.hold(robot_id, msg.status, "reported by its bridge")
+        elif _cell(msg.cell) != cell:
+            self.sim.hold(robot_id, STATUS_LOST, f"its bridge reports cell {_cell(msg.cell)}, the fleet has {cell}")
+        else:
+            self.sim.release(robot_id)
+
+    def _check_physical(self, now: float) -> bool:
+        """Settle the physical robots' moves of the last step; True once none is under way."""
+        for rid, step in list(self._pending.items()):
+            msg = self._reports.get(rid)
+            if msg is not None and msg.last_update_step >= step:
+                del self._pending[rid]
+                if msg.status == STATUS_STALLED or _cell(msg.cell) != self.sim.robots[rid].cell:
+                    self.sim.undo_move(rid, f"its bridge reports status {msg.status} at {_cell(msg.cell)}")
+                    self.get_logger().warning(f"{rid} did not arrive: held stalled at {self.sim.robots[rid].cell}")
+            elif now > self._physical_deadline:
+                del self._pending[rid]
+                self.sim.undo_move(rid, f"no arrival within {self.params['physical_timeout_s']} s")
+                self.get_logger().warning(f"{rid}: no arrival report: held stalled at {self.sim.robots[rid].cell}")
+        if self._pending:
+            return False
+        for rid, at in self._report_at.items():
+            if now - at > self.params["physical_stale_s"]:
+                self.sim.hold(rid, STATUS_STALE, f"no report for {self.params['physical_stale_s']} s")
+        return True
+
+    def _send_commands(self, event: dict) -> None:
+        for r in event["robots"]:
+            rid = r["robot_id"]
+            if rid in self._report_at and r["executed"] != 0:
+                self._bridge_io[rid][1].publish(GridMove(robot_id=rid, step=event["step"], action=r["executed"],
+                                                         source="sim"))
+                self._pending[rid] = event["step"]
+        self._physical_deadline = time.monotonic() + self.params["physical_timeout_s"]
+
+    def _bridges_missing(self) -> bool:
+        return any(rid in self.sim.robots and rid not in self._report_at for rid in self._physical_ids)
+
+    def on_rescue(self, msg: FleetRescue) -> None:
+        """The rescue planner takes robots over or hands them back (applied with the next step)."""
+        if self.done_reason is not None:
+            return
+        try:
+            self.sim.set_rescue(list(msg.robot_ids), int(msg.step), msg.reason, int(msg.planned_steps),
+                                float(msg.runtime_s))
+        except InputError as e:
+            self.get_logger().warning(f"ignored a rescue claim: {e}")
+            return
+        ids = list(msg.robot_ids)
+        self.get_logger().info(f"rescue ({msg.reason}, decided on state {msg.step}): "
+                               + (f"{len(ids)} robots from step {self.sim.step + 1}" if ids else "robots handed back"))
+        self._flush_events()
 
     def on_move(self, topic_robot_id: str, msg: GridMove) -> None:
         if self.done_reason is not None:
@@ -165,7 +297,10 @@ class SimNode(Node):
         try:
             self.sim.submit_move(msg.robot_id, int(msg.step), int(msg.action), msg.source, topic_robot_id=topic_robot_id)
         except InputError as e:
-            self._rejected.append(str(e))
+            if len(self._rejected) < REPORTED_PER_TICK:
+                self._rejected.append(str(e))
+            else:
+                self._rejected_more += 1
             return
         if not self.sim.missing_count():
             if self.sim.step >= 1:
@@ -174,21 +309,27 @@ class SimNode(Node):
 
     def _report_rejected(self) -> None:
         # Logged from the loop, in a few lines: a flood of bad moves must not slow the fleet down.
-        rejected, self._rejected = self._rejected, []
-        for line in rejected[:REPORTED_PER_TICK]:
+        rejected, more, self._rejected, self._rejected_more = self._rejected, self._rejected_more, [], 0
+        self._rejected_reported_at = time.monotonic()
+        for line in rejected:
             self.get_logger().warning(f"ignored {line}")
-        if len(rejected) > REPORTED_PER_TICK:
-            self.get_logger().warning(f"ignored {len(rejected) - REPORTED_PER_TICK} more moves (see the event log)")
+        if more:
+            self.get_logger().warning(f"ignored {more} more moves (see the event log)")
 
     def _tick(self) -> None:
-        if self._rejected:
+        if self._rejected and time.monotonic() - self._rejected_reported_at >= REJECTED_REPORT_S:
             self._report_rejected()
         if self.done_reason is not None or not self.sim.robots:
             return
         now = time.monotonic()
-        missing = self.sim.missing_count()
+        if self._bridge_io and not self._check_physical(now):
+            return
+        if self._step_unpublished:
+            self._end_step()
+            return
+        missing = self.sim.missing_count() or (self.sim.step == self._first_step and self._bridges_missing())
         if now < self._not_before or (missing and now < self._deadline):
-            if self.sim.step == 0 and missing and now - self._last_state0 >= STATE0_REPEAT_S:
+            if self.sim.step == self._first_step and missing and now - self._last_state0 >= STATE0_REPEAT_S:
                 self._last_state0 = now
                 self._publish_state()
             return
@@ -198,7 +339,16 @@ class SimNode(Node):
             names = ", ".join(waiting[:REPORTED_PER_TICK]) + (f" and {len(waiting) - REPORTED_PER_TICK} more"
                                                                if len(waiting) > REPORTED_PER_TICK else "")
             self.get_logger().warning(f"step {self.sim.step + 1}: no move from {names}; they stay")
-        self.sim.advance()
+        event = self.sim.advance()
+        if self._bridge_io:
+            self._send_commands(event)
+            if self._pending:
+                self._step_unpublished = True
+                return
+        self._end_step()
+
+    def _end_step(self) -> None:
+        self._step_unpublished = False
         self._publish_state()
         self._flush_events()
         now = time.monotonic()

@@ -12,6 +12,27 @@ from ..errors import InputError
 from ..policy.network import NetConfig
 
 
+def _has_type(value, annotation: str) -> bool:
+    """Whether a YAML value fits a field annotation such as ``int``, ``float | None`` or ``list[int]``."""
+    for option in annotation.replace(" ", "").split("|"):
+        if option == "None" and value is None:
+            return True
+        if option == "bool" and isinstance(value, bool):
+            return True
+        if option == "int" and isinstance(value, int) and not isinstance(value, bool):
+            return True
+        if option == "float" and isinstance(value, (int, float)) and not isinstance(value, bool):
+            return True
+        if option == "str" and isinstance(value, str):
+            return True
+        if option.startswith("list[") and isinstance(value, list):
+            inner = option[5:-1]
+            return all(_has_type(v, inner) for v in value)
+        if option not in ("None", "bool", "int", "float", "str") and not option.startswith("list["):
+            return True  # a type this check does not know: left to the dataclass
+    return False
+
+
 @dataclass
 class TrainConfig:
     seed: int = 0
@@ -90,7 +111,12 @@ class TrainConfig:
         if unknown:
             raise InputError(where, f"unknown fields {unknown} (known: {sorted(known)})")
         d = dict(d)
+        for name, value in d.items():
+            if name != "net" and not _has_type(value, known[name].type):
+                raise InputError(f"{where}: {name}", f"must be {known[name].type}, got {value!r}")
         if "net" in d:
+            if not isinstance(d["net"], dict):
+                raise InputError(f"{where}: net", f"must be a mapping of network fields, got {d['net']!r}")
             d["net"] = NetConfig.from_dict(d["net"])
         cfg = cls(**d)
         cfg.validate(where)

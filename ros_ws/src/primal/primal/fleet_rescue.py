@@ -1,0 +1,199 @@
+"""The rescue planner of a fleet, ROS-free: stall detection, a LaCAM plan, its step-by-step execution.
+
+:class:`FleetRescuer` is what ``primal_sim rescue_planner`` runs (the node
+turns ``fleet/state`` into :meth:`FleetRescuer.on_state` calls and its output
+into ``fleet/rescue`` and ``<robot_id>/move`` messages), the fleet analogue of
+:mod:`primal.rescue`.
+
+Stall.  For ``stall_steps`` fleet steps the number of robots on their goal
+has not exceeded its best since the fleet (its robots or goals) last changed
+or the last rescue; or the fleet is ``cap_margin`` steps from ``max_steps``.
+
+Plan.  LaCAM (``rotations=False``) from the current state for every movable
+robot (simulated, not lost or stale), robots on goal included so that they can
+step aside; the others (physical robots, robots the fleet has no fresh
+position of) are obstacles where they stand.  A plan found, the rescuer
+*claims* its robots (a :class:`Claim`, sent on ``fleet/rescue``) and sends
+nothing more until a fleet state shows every claimed robot with planner
+``"rescue"``: the sim applies a claim to the next step it resolves, the
+planners see the same state and stay silent for those robots, so only one
+move per robot and step is ever sent.
+
+Execution.  The sim executes a step's moves one by one in a random order, so
+a move into the cell of a robot that leaves in the same step may fail.  Each
+planned joint step is therefore executed in waves, one fleet step each: a
+robot moves only into a cell that no robot occupies in the current state (a
+follower waits one fleet step for its leader).  Every sent move then succeeds
+whatever the order; the plan has no vertex conflicts, swaps or rotations, so
+each wave moves at least one robot.  A fleet state where a claimed robot is
+neither where the plan step started nor where it ends, a claimed robot left,
+or another robot stands in a target cell, means the plan drifted from the
+fleet: it is re-planned from that state.  When the plan's last step is
+reached every claimed robot is handed back (an empty claim).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .fleet import RESCUE
+from .grid import STAY, Cell, action_between
+from .planners import lacam
+from .plans import pad_paths
+
+
+DEFAULT_STALL_STEPS = 16
+DEFAULT_CAP_MARGIN = 32
+DEFAULT_TIME_LIMIT_S = 5.0
+
+
+@dataclass(frozen=True)
+class RobotInfo:
+    """One robot of a fleet state, as the rescuer reads it."""
+
+    robot_id: str
+    cell: Cell
+    goal: Cell
+    movable: bool  # the rescue may command it (else: an obstacle where it stands)
+    planner: str  # the state's planner field: "rescue" once the sim applied a claim
+
+
+@dataclass(frozen=True)
+class Claim:
+    """Robots the rescue commands from the next resolved step on (empty: all handed back)."""
+
+    step: int
+    robot_ids: tuple[str, ...]
+    reason: str  # "stall", "step_cap", "replan" or "done"
+    planned_steps: int = 0
+    runtime_s: float = 0.0
+
+
+@dataclass
+class Output:
+    claim: Claim | None = None
+    moves: dict[str, int] = field(default_factory=dict)  # robot id -> action for step + 1
+    failed: str | None = None  # a plan that was not found: why (for the log)
+
+
+class FleetRescuer:
+    def __init__(self, grid: np.ndarray, stall_steps: int = DEFAULT_STALL_STEPS, max_steps: int = 0,
+                 cap_margin: int = DEFAULT_CAP_MARGIN, time_limit: float = DEFAULT_TIME_LIMIT_S, seed: int = 0):
+        if stall_steps < 1:
+            raise InputError("stall_steps", f"must be at least 1, got {stall_steps}")
+        if max_steps < 0 or cap_margin < 0:
+            raise InputError("max_steps", "max_steps and cap_margin must be >= 0")
+        self.grid = np.asarray(grid, dtype=bool)
+        self.stall_steps = stall_steps
+        self.max_steps = max_steps
+        self.cap_margin = cap_margin
+        self.time_limit = time_limit
+        self.seed = seed
+        self.claimed: tuple[str, ...] = ()  # the robots of the current plan
+        self.plan: list[list[Cell]] = []  # per claimed robot, padded; plan[i][0] its cell when planned
+        self.t = 0  # the last plan configuration every claimed robot reached
+        self._fleet_key = None
+        self._best = 0
+        self._last_progress = 0
+        self._failed_at: int | None = None  # the state of the last plan not found
+        self.plans = 0
+
+    @property
+    def active(self) -> bool:
+        return bool(self.claimed)
+
+    def on_state(self, step: int, robots: Sequence[RobotInfo]) -> Output:
+        """What to send after the fleet state of ``step``: a claim, moves for ``step + 1``, or nothing."""
+        if self.active:
+            return self._execute(step, robots)
+        on_goal = sum(r.cell == r.goal for r in robots)
+        key = frozenset((r.robot_id, r.goal) for r in robots)
+        if key != self._fleet_key or on_goal > self._best:
+            self._fleet_key, self._best, self._last_progress = key, on_goal, step
+        if not robots or on_goal == len(robots):
+            return Output()
+        capped = self.max_steps and step >= self.max_steps - self.cap_margin
+        retry = self._failed_at is None or step - self._failed_at >= self.stall_steps
+        if retry and (capped or step - self._last_progress >= self.stall_steps):
+            out = self._plan(step, robots, "step_cap" if capped else "stall")
+            if out.claim is None:
+                self._failed_at = step  # try again after another stall_steps
+            return out
+        return Output()
+
+    def _plan(self, step: int, robots: Sequence[RobotInfo], reason: str) -> Output:
+        movers = [r for r in robots if r.movable]
+        grid = self.grid.copy()
+        for r in robots:
+            if not r.movable:
+                grid[r.cell[1], r.cell[0]] = True
+        if not movers:
+            return Output(failed="no movable robot")
+        try:
+            res = lacam.plan(grid, [r.cell for r in movers], [r.goal for r in movers], time_limit=self.time_limit,
+                             seed=self.seed + self.plans, rotations=False)
+        except InputError as e:  # a goal under a fixed robot
+            return Output(failed=str(e))
+        self.plans += 1
+        if not res.solved:
+            return Output(failed=f"LaCAM: {res.reason} after {res.runtime_s:.3f} s")
+        if all(len(p) == 1 for p in res.paths):
+            return Output(failed="every movable robot is on its goal (the others are fixed)")
+        self.claimed = tuple(r.robot_id for r in movers)
+        self.plan = pad_paths(res.paths)
+        self.t = 0
+        length = len(self.plan[0]) - 1
+        return Output(claim=Claim(step, self.claimed, reason, length, res.runtime_s))
+
+    def _hand_back(self, step: int, robots: Sequence[RobotInfo], reason: str = "done") -> Output:
+        self.claimed, self.plan, self.t = (), [], 0
+        self._failed_at = step if reason == "failed" else None
+        self._fleet_key = frozenset((r.robot_id, r.goal) for r in robots)
+        self._best = sum(r.cell == r.goal for r in robots)
+        self._last_progress = step
+        return Output(claim=Claim(step, (), reason))
+
+    def _execute(self, step: int, robots: Sequence[RobotInfo]) -> Output:
+        by_id = {r.robot_id: r for r in robots}
+        if any(rid not in by_id for rid in self.claimed):
+            return self._replan(step, robots)
+        if any(by_id[rid].planner != RESCUE for rid in self.claimed):
+            return Output()  # the claim is not applied yet: the planners still command them
+        here = [by_id[rid].cell for rid in self.claimed]
+        last = len(self.plan[0]) - 1
+        while self.t < last and all(c == p[self.t + 1] for c, p in zip(here, self.plan)):
+            self.t += 1
+        if self.t == last:
+            if all(c == p[last] for c, p in zip(here, self.plan)):
+                return self._hand_back(step, robots)
+            return self._replan(step, robots)
+        targets = [p[self.t + 1] for p in self.plan]
+        if any(c != p[self.t] and c != g for c, p, g in zip(here, self.plan, targets)):
+            return self._replan(step, robots)
+        mine = set(self.claimed)
+        others = {r.cell for r in robots if r.robot_id not in mine}
+        if any(g in others for g in targets):
+            return self._replan(step, robots)
+        occupied = {r.cell for r in robots}
+        moves = {}
+        for rid, c, g in zip(self.claimed, here, targets):
+            moves[rid] = action_between(c, g) if c != g and g not in occupied else STAY
+        return Output(moves=moves)
+
+    def _replan(self, step: int, robots: Sequence[RobotInfo]) -> Output:
+        before = self.claimed
+        self.claimed = ()
+        out = self._plan(step, robots, "replan")
+        if out.claim is None:
+            failed = out.failed
+            out = self._hand_back(step, robots, "failed")
+            out.failed = failed
+            return out
+        if out.claim.robot_ids == before:
+            # The same robots, already under rescue: the sim marks them so, and the new plan starts now.
+            out.moves = self._execute(step, robots).moves
+        return out

@@ -1,0 +1,51 @@
+"""Where a fleet stood at the end of a sim's event log: for a sim restarted mid-run to carry on from there.
+
+The log (``sim_node`` ``event_log_path``, JSONL) holds every fleet change and
+every step as it was executed; the last step's cells, with the robots added,
+removed and re-goaled up to it, are the fleet as the planners last saw it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+from .errors import InputError
+from .fleet import RobotSpec, parse_cell, parse_kind
+
+
+def fleet_at_end(path) -> tuple[int, list[RobotSpec]]:
+    """``(last step, robots on their cells then)`` of an event log, robots in the order they joined."""
+    path = os.fspath(path)
+    robots: dict[str, RobotSpec] = {}
+    step = 0
+    try:
+        with open(path, encoding="utf-8") as f:
+            lines = f.read().splitlines()
+    except FileNotFoundError:
+        raise InputError(path, "no such file") from None
+    for lineno, text in enumerate(lines, start=1):
+        where = f"{path}:{lineno}"
+        try:
+            e = json.loads(text)
+            kind = e["event"]
+            if kind == "add_robot":
+                robots[e["robot_id"]] = RobotSpec(e["robot_id"], parse_cell(e["cell"], where),
+                                                  parse_cell(e["goal"], where), parse_kind(e["kind"], where))
+            elif kind == "remove_robot":
+                robots.pop(e["robot_id"], None)
+            elif kind == "set_goal":
+                r = robots[e["robot_id"]]
+                robots[r.robot_id] = RobotSpec(r.robot_id, r.cell, parse_cell(e["goal"], where), r.kind)
+            elif kind == "step":
+                step = int(e["step"])
+                for rec in e["robots"]:
+                    r = robots[rec["robot_id"]]
+                    robots[r.robot_id] = RobotSpec(r.robot_id, parse_cell(rec["to"], where), r.goal, r.kind)
+        except json.JSONDecodeError as err:
+            if lineno == len(lines):
+                break  # a line cut short when the sim died: the steps before it stand
+            raise InputError(where, f"not JSON ({err.msg})") from None
+        except (KeyError, TypeError, ValueError) as err:
+            raise InputError(where, f"malformed event ({err!r})") from None
+    return step, list(robots.values())

@@ -1,0 +1,155 @@
+"""``rescue_planner``: finishes what PRIMAL cannot, a ROS adapter over :class:`primal.fleet_rescue.FleetRescuer`.
+
+Subscribes ``map`` and ``fleet/state``.  When the fleet stalls (no new robot
+on its goal for ``stall_steps`` steps, or ``cap_margin`` steps before
+``max_steps``) it plans the rest with LaCAM from the current state, claims
+the planned robots on ``fleet/rescue`` (the sim applies the claim to the next
+step: those robots then show planner ``"rescue"`` and their planners stay
+silent), and from the first state that shows them so, sends each one's move
+for step k + 1 after state k on ``<robot_id>/move`` (source ``"rescue"``),
+re-planning when the fleet drifts from the plan; at the plan's end it hands
+them back.  It sends nothing while the fleet makes progress.  Physical, lost
+and stale robots are obstacles to the plan, never commanded.  A separate node
+rather than part of the sim: the sim stays the only authority (it still
+checks and executes every move) and a scene runs with or without it.
+
+    ros2 run primal_sim rescue_planner --ros-args -p stall_steps:=16 -p max_steps:=256
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+from nav_msgs.msg import OccupancyGrid
+from primal_msgs.msg import FleetRescue, FleetState, GridMove
+
+from primal.errors import InputError
+from primal.fleet import KIND_SIMULATED, RESCUE, STATUS_LOST, STATUS_STALE
+from primal.fleet_rescue import (
+    DEFAULT_CAP_MARGIN, DEFAULT_STALL_STEPS, DEFAULT_TIME_LIMIT_S, Claim, FleetRescuer, RobotInfo,
+)
+from primal_planner.interface import (
+    FRAME_ID, MAP_QOS, MAP_TOPIC, MOVE_PUB_EVENTS, MOVE_QOS, RESCUE_TOPIC, STATE_QOS, STATE_TOPIC, map_msg_to_grid,
+    move_topic, run_node,
+)
+
+PARAMETERS = {
+    # name: (default, description)
+    "stall_steps": (DEFAULT_STALL_STEPS, "rescue after this many steps without a new robot on its goal"),
+    "max_steps": (0, "the sim's episode cap (0: unknown); the rescue starts cap_margin steps before it"),
+    "cap_margin": (DEFAULT_CAP_MARGIN, "steps before max_steps at which the rescue starts regardless"),
+    "time_limit_s": (DEFAULT_TIME_LIMIT_S, "LaCAM's time limit per plan"),
+    "seed": (0, "LaCAM's tie-breaking seed"),
+}
+# Held moves are retried this often while their topic is not matched with the sim yet.
+OUTBOX_S = 0.01
+
+
+class RescueNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("rescue_planner", **kwargs)
+        for name, (default, description) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=description, read_only=True))
+        self.p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        for name in ("stall_steps", "max_steps", "cap_margin", "seed"):
+            if not isinstance(self.p[name], int) or self.p[name] < (1 if name == "stall_steps" else 0):
+                raise InputError(name, f"must be an integer >= {1 if name == 'stall_steps' else 0}, got {self.p[name]!r}")
+        t = self.p["time_limit_s"]
+        if not isinstance(t, float) or not math.isfinite(t) or t <= 0:
+            raise InputError("time_limit_s", f"must be a positive number, got {t!r}")
+        self.rescuer: FleetRescuer | None = None
+        self._pending: FleetState | None = None
+        self._last_step: int | None = None
+        self._pubs: dict[str, object] = {}
+        self._outbox: list = []  # (publisher, message) not sent yet: a volatile message before matching is lost
+        self.claim_pub = self.create_publisher(FleetRescue, RESCUE_TOPIC, STATE_QOS)
+        self._timer = self.create_timer(OUTBOX_S, self._flush)
+        self._timer.cancel()
+        self.create_subscription(OccupancyGrid, MAP_TOPIC, self.on_map, MAP_QOS)
+        self.create_subscription(FleetState, STATE_TOPIC, self.on_state, STATE_QOS)
+        self.get_logger().info(f"rescue after {self.p['stall_steps']} steps without progress"
+                               + (f" or from step {self.p['max_steps'] - self.p['cap_margin']}" if self.p["max_steps"] else ""))
+
+    def on_map(self, msg: OccupancyGrid) -> None:
+        try:
+            grid = map_msg_to_grid(msg)
+        except InputError as e:
+            self.get_logger().warning(f"ignored a map: {e}")
+            return
+        if self.rescuer is None or self.rescuer.grid.shape != grid.shape or (self.rescuer.grid != grid).any():
+            self.rescuer = FleetRescuer(grid, self.p["stall_steps"], self.p["max_steps"], self.p["cap_margin"],
+                                        self.p["time_limit_s"], self.p["seed"])
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            self.on_state(pending)
+
+    def on_state(self, msg: FleetState) -> None:
+        if self.rescuer is None:
+            self._pending = msg
+            return
+        step = int(msg.step)
+        if step == self._last_step:
+            return  # state 0 is repeated until every robot moved
+        self._last_step = step
+        # Held moves are for an older step; a held claim still stands.
+        self._outbox = [(pub, m) for pub, m in self._outbox if pub is self.claim_pub]
+        robots = [RobotInfo(r.robot_id, (int(r.cell.x), int(r.cell.y)), (int(r.goal.x), int(r.goal.y)),
+                            r.kind == KIND_SIMULATED and r.status not in (STATUS_LOST, STATUS_STALE), r.planner)
+                  for r in msg.robots]
+        out = self.rescuer.on_state(step, robots)
+        if out.failed:
+            self.get_logger().warning(f"state {step}: no rescue plan ({out.failed})")
+        if out.claim is not None:
+            self._claim(out.claim)
+        stamp = self.get_clock().now().to_msg()
+        for rid, action in out.moves.items():
+            move = GridMove(robot_id=rid, step=step + 1, action=int(action), source=RESCUE)
+            move.header.stamp, move.header.frame_id = stamp, FRAME_ID
+            self._send(self._publisher(rid), move)
+
+    def _claim(self, claim: Claim) -> None:
+        msg = FleetRescue(step=claim.step, robot_ids=list(claim.robot_ids), reason=claim.reason,
+                          planned_steps=claim.planned_steps, runtime_s=float(claim.runtime_s))
+        msg.header.stamp, msg.header.frame_id = self.get_clock().now().to_msg(), FRAME_ID
+        for rid in claim.robot_ids:
+            self._publisher(rid)  # matched with the sim while the claim takes effect
+        self._send(self.claim_pub, msg)
+        if claim.robot_ids:
+            self.get_logger().info(f"state {claim.step}: rescue ({claim.reason}) of {len(claim.robot_ids)} robots, "
+                                   f"{claim.planned_steps} planned steps in {claim.runtime_s:.3f} s")
+        else:
+            self.get_logger().info(f"state {claim.step}: robots handed back ({claim.reason})")
+
+    def _publisher(self, robot_id: str):
+        pub = self._pubs.get(robot_id)
+        if pub is None:
+            pub = self._pubs[robot_id] = self.create_publisher(GridMove, move_topic(robot_id), MOVE_QOS,
+                                                               event_callbacks=MOVE_PUB_EVENTS)
+        return pub
+
+    def _send(self, pub, msg) -> None:
+        if pub.get_subscription_count() > 0:
+            pub.publish(msg)
+        else:
+            self._outbox.append((pub, msg))
+            if self._timer.is_canceled():
+                self._timer.reset()
+
+    def _flush(self) -> None:
+        held, self._outbox = self._outbox, []
+        for pub, msg in held:
+            self._send(pub, msg)
+        if not self._outbox:
+            self._timer.cancel()
+
+
+def main(args=None) -> int:
+    return run_node(RescueNode, "rescue_planner", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,162 @@
+"""The fleet's rescue planner without ROS: FleetRescuer driving a FleetSim as the nodes do."""
+
+import numpy as np
+import pytest
+
+from primal.errors import InputError
+from primal.fleet import KIND_PHYSICAL, RESCUE, STATUS_RESCUE, FleetSim
+from primal.fleet_rescue import FleetRescuer, RobotInfo
+from primal.grid import EAST, STAY
+
+# A 6x4 room; a column wall at x=2 with a gap at y=0.
+GRID = np.zeros((4, 6), dtype=bool)
+GRID[1:, 2] = True
+ROBOTS = [("a", (0, 3), (5, 3)), ("b", (5, 0), (0, 0)), ("c", (1, 0), (3, 0)), ("d", (3, 1), (3, 1))]
+
+
+def infos(sim):
+    return [RobotInfo(r.robot_id, r.cell, r.goal, r.kind != KIND_PHYSICAL, r.planner) for r in sim.state()]
+
+
+def run(sim, rescuer, policy, max_steps=200):
+    """The scene's loop: after each state the rescuer speaks first (its claim reaches the sim before the
+    step), then the planners move the robots not under rescue with ``policy``."""
+    sim.start()
+    claims, sources = [], []
+    while sim.step < max_steps and not sim.solved():
+        state = {r.robot_id: r for r in sim.state()}
+        out = rescuer.on_state(sim.step, infos(sim))
+        if out.claim is not None:
+            claims.append(out.claim)
+            sim.set_rescue(out.claim.robot_ids, out.claim.step, out.claim.reason, out.claim.planned_steps,
+                           out.claim.runtime_s)
+        for rid, r in state.items():
+            if r.planner == RESCUE:
+                if rid in out.moves:
+                    sim.submit_move(rid, sim.step + 1, out.moves[rid], RESCUE)
+            elif r.kind != KIND_PHYSICAL:
+                sim.submit_move(rid, sim.step + 1, policy(r), "primal")
+        event = sim.advance()
+        sources.append(event)
+        assert not any(rec["failed"] for rec in event["robots"] if state[rec["robot_id"]].planner == RESCUE)
+    return claims, sources
+
+
+def fleet(robots=ROBOTS, seed=0):
+    sim = FleetSim(GRID, seed=seed)
+    for rid, cell, goal in robots:
+        sim.add_robot(rid, cell, goal)
+    return sim
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_stalled_fleet_is_rescued_to_its_goals_in_waves_that_never_fail(seed):
+    sim = fleet(seed=seed)
+    rescuer = FleetRescuer(GRID, stall_steps=3, seed=seed)
+    claims, _ = run(sim, rescuer, lambda r: STAY)
+    assert sim.solved()
+    first = claims[0]
+    # Nobody progresses for 3 steps after state 0; every robot is planned, d (on its goal) included.
+    assert (first.step, first.reason, set(first.robot_ids)) == (3, "stall", {"a", "b", "c", "d"})
+    summary = sim.summary()
+    assert summary["rescues"][0] == {"step": 3, "robots": list(first.robot_ids), "reason": "stall",
+                                     "planned_steps": first.planned_steps, "runtime_s": first.runtime_s}
+    assert summary["failed_moves"] == 0 and summary["rejected_moves"] == 0
+    # Steps 1-4 (the claim takes effect with step 4) were the policy's, every later one the rescue's.
+    assert 0 < summary["policy_step_share"] < 0.5
+    assert {r["planner"] for r in summary["robots"]} == {RESCUE}
+    assert all(r.status == STATUS_RESCUE for r in sim.robots.values())
+
+
+def test_no_stall_no_rescue_and_the_share_stays_one():
+    sim = fleet([("a", (0, 0), (1, 0)), ("b", (3, 0), (5, 0))])
+    rescuer = FleetRescuer(GRID, stall_steps=3)
+    claims, _ = run(sim, rescuer, lambda r: EAST if r.cell != r.goal else STAY)
+    assert sim.solved() and claims == []
+    assert sim.summary()["rescues"] == [] and sim.summary()["policy_step_share"] == 1.0
+
+
+def test_the_step_cap_triggers_a_rescue_before_any_stall():
+    sim = fleet()
+    rescuer = FleetRescuer(GRID, stall_steps=100, max_steps=40, cap_margin=38)
+    claims, _ = run(sim, rescuer, lambda r: STAY)
+    assert sim.solved() and claims[0].step == 2 and claims[0].reason == "step_cap"
+
+
+def test_physical_robots_are_obstacles_and_a_drift_is_replanned():
+    sim = FleetSim(GRID, seed=0)
+    for rid, cell, goal in ROBOTS[:3]:
+        sim.add_robot(rid, cell, goal)
+    sim.add_robot("p", (4, 2), (4, 2), KIND_PHYSICAL)
+    rescuer = FleetRescuer(GRID, stall_steps=2)
+    claims, _ = run(sim, rescuer, lambda r: STAY)
+    assert sim.solved() and "p" not in claims[0].robot_ids
+
+    # Drift: a robot is not where the plan has it (here: moved by hand), so the rescue plans again.
+    sim = fleet(seed=3)
+    rescuer = FleetRescuer(GRID, stall_steps=1)
+    sim.start()
+    assert rescuer.on_state(sim.step, infos(sim)).claim is None
+    sim.advance()
+    out = rescuer.on_state(sim.step, infos(sim))
+    sim.set_rescue(out.claim.robot_ids, out.claim.step, out.claim.reason)
+    sim.advance()
+    i = sim.robot_ids.index("a")
+    planned = rescuer.plan[rescuer.claimed.index("a")][:2]
+    off = next(c for c in ((0, 2), (1, 3), (1, 2)) if c not in planned and c not in {r.cell for r in sim.state()})
+    sim.world.positions[i] = off
+    sim.robots["a"].cell = off
+    out = rescuer.on_state(sim.step, infos(sim))
+    assert out.claim is not None and out.claim.reason == "replan" and out.moves
+
+
+def test_the_sim_accepts_one_commander_per_robot():
+    sim = fleet()
+    sim.start()
+    with pytest.raises(InputError, match="not under rescue"):
+        sim.submit_move("a", 1, EAST, RESCUE)
+    sim.set_rescue(["a"], 0, "stall")
+    sim.submit_move("a", 1, EAST, "primal")  # the claim counts from the next step on
+    sim.advance()
+    assert sim.robots["a"].planner == RESCUE
+    with pytest.raises(InputError, match="under rescue"):
+        sim.submit_move("a", 2, EAST, "primal")
+    sim.submit_move("a", 2, EAST, RESCUE)
+    sim.set_rescue([], 1, "done")
+    sim.advance()
+    assert sim.robots["a"].planner == "none" and sim.robots["a"].status != STATUS_RESCUE
+    with pytest.raises(InputError, match="no such robot"):
+        sim.set_rescue(["ghost"], 2, "stall")
+
+
+def test_the_rerun_view_has_a_line_per_rescue(tmp_path):
+    from test_fleet_viz import read
+
+    from primal_sim.rerun_log import FleetRecorder
+
+    with FleetRecorder(tmp_path / "r.rrd") as rec:
+        rec.log_rescue(3, ["a", "b"], "stall", 7, 0.004)
+        rec.log_rescue(12, [], "done")
+    lines = read(tmp_path / "r.rrd", "/fleet/rescue")
+    assert lines["step"] == [3, 12]
+    assert lines["TextLog:text"][0] == ["rescue (stall) at step 3: 7 planned steps in 0.004 s for 2 robots: a, b"]
+    assert "handed back" in lines["TextLog:text"][1][0]
+    assert read(tmp_path / "r.rrd", "/metrics/under_rescue")["Scalars:scalars"] == [[2.0], [0.0]]
+
+
+def test_nothing_to_plan_is_no_claim_and_a_failed_plan_waits_before_trying_again():
+    # b, physical, sits on a's goal: no plan; and c, movable, is on its goal already.
+    sim = FleetSim(GRID, seed=0)
+    sim.add_robot("a", (0, 3), (5, 3))
+    sim.add_robot("b", (5, 3), (5, 2), KIND_PHYSICAL)
+    rescuer = FleetRescuer(GRID, stall_steps=2, max_steps=10, cap_margin=6)
+    outs = [rescuer.on_state(step, infos(sim)) for step in range(10)]
+    assert [i for i, o in enumerate(outs) if o.failed] == [2, 4, 6, 8]  # every stall_steps, the cap included
+    assert all(o.claim is None and not o.moves for o in outs)
+
+    sim = FleetSim(GRID, seed=0)
+    sim.add_robot("c", (0, 0), (0, 0))
+    sim.add_robot("p", (5, 0), (4, 0), KIND_PHYSICAL)
+    rescuer = FleetRescuer(GRID, stall_steps=1)
+    outs = [rescuer.on_state(step, infos(sim)) for step in range(3)]
+    assert outs[1].failed.startswith("every movable robot") and all(o.claim is None for o in outs)

@@ -1,0 +1,116 @@
+"""rescue_planner as a real process, with the sim and the planners over DDS.
+
+A scene whose policy always stays (a real PrimalNet, its policy head biased
+towards STAY) must be finished by the rescue; a scene that progresses by
+itself must see nothing from it.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from fleet_helpers import DATA, executable, share
+from primal.grid import EAST, STAY
+from primal.movingai import write_map
+from ros_helpers import require_ros_env, wait_until
+
+BRINGUP = executable("primal_sim", "fleet_bringup")
+SIM_NODE = executable("primal_sim", "sim_node")
+RESCUE = executable("primal_sim", "rescue_planner")
+MAP, SCEN = DATA / "sparse-20.map", DATA / "sparse-20.scen"
+
+
+@pytest.fixture(autouse=True)
+def _ros_env():
+    require_ros_env()
+
+
+def write_stay_model(path):
+    """A real small PRIMAL net whose policy head always prefers STAY: a policy that stalls at once."""
+    import torch
+
+    from primal.policy.model_io import save_model
+    from primal.policy.network import NetConfig, PrimalNet
+
+    torch.manual_seed(0)
+    net = PrimalNet(NetConfig(conv1=8, conv2=16, goal_features=4, hidden=32, lstm=32, distance_scale=20.0))
+    with torch.no_grad():
+        net.policy.weight.zero_()
+        net.policy.bias.copy_(torch.tensor([10.0, 0.0, 0.0, 0.0, 0.0]))
+    save_model(path, net, {"observation": {"distance_cap": 75.0, "fov": 10}, "decision_mode": "greedy"})
+    return path
+
+
+def test_a_stalled_policy_is_finished_by_the_rescue_planner(ros_processes, tmp_path):
+    model = write_stay_model(tmp_path / "stay.safetensors")
+    proc = ros_processes.start([
+        BRINGUP, "--map", MAP, "--scen", SCEN, "--agents", "6", "--max-steps", "100", "--fleet-planner",
+        "--model", model, "--rescue", "--stall-steps", "3", "--step-timeout", "10",
+        "--summary", tmp_path / "summary.json", "--event-log", tmp_path / "events.jsonl"], name="fleet_bringup")
+    wait_until(lambda: proc.returncode is not None, "fleet_bringup to finish", timeout=150)
+    assert proc.returncode == 0, proc.describe()
+    assert "and the rescue planner" in proc.stdout()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["solved"] and summary["on_goal"] == 6, summary
+    assert summary["failed_moves"] == 0 and summary["rejected_moves"] == 0 and summary["missing_moves"] == 0
+    rescue = summary["rescues"][0]
+    assert rescue["reason"] == "stall" and rescue["step"] == 3 and rescue["planned_steps"] > 0
+    assert sorted(rescue["robots"]) == sorted(r["robot_id"] for r in summary["robots"])
+    assert 0 < summary["policy_step_share"] < 1
+
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    steps = [e for e in events if e["event"] == "step"]
+    sources = [{r["source"] for r in e["robots"]} for e in steps]
+    # The policy (which stays) until the claim takes effect, then the rescue alone: one commander a step.
+    first = next(i for i, s in enumerate(sources) if "rescue" in s)
+    assert all(s == {"primal"} for s in sources[:first]) and all(s == {"rescue"} for s in sources[first:])
+    assert any(r["executed"] != STAY for e in steps[first:] for r in e["robots"])
+    assert not any(r["failed"] for e in steps for r in e["robots"])
+    # One plan, never drifted from (the sim ends on the solved state, before any hand-back).
+    assert [e["reason"] for e in events if e["event"] == "rescue"] == ["stall"]
+    # Every step went through the sim's safety checks: no shared cell, no swap.
+    for e in steps:
+        cells = [(r["to"]["x"], r["to"]["y"]) for r in e["robots"]]
+        assert len(set(cells)) == len(cells)
+
+
+def test_a_fleet_that_progresses_gets_nothing_from_the_rescue_planner(ros_node, ros_executor, ros_processes,
+                                                                      tmp_path):
+    from primal_msgs.msg import FleetRescue, FleetState, GridMove
+
+    from primal_planner.interface import MOVE_QOS, RESCUE_TOPIC, STATE_QOS
+
+    grid = np.zeros((3, 5), dtype=bool)
+    write_map(tmp_path / "m.map", grid)
+    (tmp_path / "fleet.yaml").write_text("robots:\n  - {robot_id: a, cell: [1, 0], goal: [4, 0]}\n"
+                                         "  - {robot_id: b, cell: [0, 2], goal: [4, 2]}\n")
+    claims, states = [], {}
+    ros_node.create_subscription(FleetRescue, RESCUE_TOPIC, claims.append, STATE_QOS)
+    ros_node.create_subscription(FleetState, "fleet/state", lambda m: states.setdefault(m.step, m), STATE_QOS)
+    rescue = ros_processes.start([RESCUE, "--ros-args", "-p", "stall_steps:=5"], name="rescue_planner")
+    # The rescue planner is in the graph before the fleet starts, so it sees every state.
+    wait_until(lambda: ros_node.count_publishers(RESCUE_TOPIC) > 0, "the rescue planner", executor=ros_executor,
+               processes=[rescue], timeout=30)
+    sim = ros_processes.start([SIM_NODE, "--ros-args", "--params-file", share("primal_sim", "config", "sim.yaml"),
+                               "-p", f"map_path:={tmp_path / 'm.map'}", "-p", f"fleet_path:={tmp_path / 'fleet.yaml'}",
+                               "-p", f"event_log_path:={tmp_path / 'events.jsonl'}",
+                               "-p", f"summary_path:={tmp_path / 'summary.json'}", "-p", "step_timeout_s:=10.0"],
+                              name="sim_node")
+    pubs = {rid: ros_node.create_publisher(GridMove, f"{rid}/move", MOVE_QOS) for rid in "ab"}
+    wait_until(lambda: ros_node.count_subscribers(RESCUE_TOPIC) > 0 and all(p.get_subscription_count() for p in
+               pubs.values()), "the sim", executor=ros_executor, processes=[sim], timeout=30)
+    for step in range(4):  # a arrives at step 3, b at step 4: never 5 steps without progress
+        wait_until(lambda: step in states, f"fleet state {step}", executor=ros_executor, processes=[sim])
+        for r in states[step].robots:
+            action = STAY if (r.cell.x, r.cell.y) == (r.goal.x, r.goal.y) else EAST
+            pubs[r.robot_id].publish(GridMove(robot_id=r.robot_id, step=step + 1, action=action, source="primal"))
+    wait_until(lambda: sim.returncode is not None, "sim_node to exit", timeout=30)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["solved"] and summary["steps"] == 4 and summary["rescues"] == []
+    assert summary["rejected_moves"] == 0 and summary["policy_step_share"] == 1.0
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    assert not [e for e in events if e["event"] == "rescue"]
+    assert all(r["source"] == "primal" for e in events if e["event"] == "step" for r in e["robots"])
+    rescue.assert_running()
+    assert claims == [] and "rescue (" not in rescue.stderr()
