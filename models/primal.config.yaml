@@ -23,7 +23,7 @@ imitation_probability: 0.5
 imitation_batch: 4
 imitation_chunk: 32
 imitation_rest_steps: 2
-imitation_warmup_rounds: 3000
+imitation_warmup_rounds: 2000
 expert_epsilon: 2.0
 expert_time_limit: 2.0
 episode_length: 256
@@ -41,6 +41,19 @@ rounds: 20000
 checkpoint_every: 50
 eval_every: 300
 eval_instances: 20
+eval_cells:
+- - 10
+  - 0.3
+  - 4
+- - 10
+  - 0.3
+  - 8
+- - 20
+  - 0.3
+  - 8
+- - 40
+  - 0.1
+  - 32
 demo_dirs: []
 dagger_probability: 0.3
 dagger_max_prefix: 64

@@ -25,17 +25,19 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--decision-mode", choices=("greedy", "sample"), default="greedy")
+    ap.add_argument("--action-filter", choices=("none", "valid"), default="none", help="the planners' default: none (the paper's test rule) or valid")
     ap.add_argument("--name", default="primal")
     args = ap.parse_args()
     net, meta = load_model(args.run_dir / "model.safetensors")
     meta["decision_mode"] = args.decision_mode
+    meta["action_filter"] = args.action_filter
     out = ROOT / "models"
     out.mkdir(exist_ok=True)
     save_model(out / f"{args.name}.safetensors", net, {k: v for k, v in meta.items() if k != "net"})
     shutil.copy(args.run_dir / "config.yaml", out / f"{args.name}.config.yaml")
     if (args.run_dir / "curves.png").exists():
         shutil.copy(args.run_dir / "curves.png", out / f"{args.name}.curves.png")
-    print(f"shipped {args.run_dir} (round {meta['training']['round']}, {meta['training']['episodes']} episodes) as {out / args.name}.safetensors, decision mode {args.decision_mode}")
+    print(f"shipped {args.run_dir} (round {meta['training']['round']}, {meta['training']['episodes']} episodes) as {out / args.name}.safetensors, decision mode {args.decision_mode}, action filter {args.action_filter}")
 
 
 if __name__ == "__main__":

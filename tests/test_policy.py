@@ -122,3 +122,34 @@ def test_episode_paths_follow_the_rules():
 
 def test_paper_step_caps():
     assert [paper_step_cap(s) for s in (10, 40, 80, 160)] == [256, 256, 384, 512]
+
+
+def test_valid_action_filter_never_picks_an_invalid_move():
+    from primal.world import GridWorld, valid_action_masks
+
+    torch.manual_seed(4)
+    net = PrimalNet(SMALL)
+    with torch.no_grad():
+        net.policy.bias[:] = torch.tensor([-9.0, 9.0, -9.0, -9.0, -9.0])  # always NORTH if allowed
+    grid = np.zeros((3, 3), dtype=bool)
+    grid[2, 0] = True  # north of (0, 1)
+    world = GridWorld(grid, [(0, 1), (1, 1)], [(2, 2), (2, 0)])
+    valid = world.valid_action_masks()
+    assert valid[0].tolist() == [True, False, False, True, False]  # north is an obstacle, east is agent 1
+    for mode in ("greedy", "sample"):
+        runner = PolicyRunner(net, mode=mode, seed=1, action_filter="valid")
+        maps, vecs = ObservationBuilderFor(grid).build(world.positions, world.goals)
+        acts, probs = runner.decide([0, 1], maps, vecs, step=0, valid=valid)
+        assert valid[np.arange(2), acts].all() and np.allclose(probs[~valid], 0.0)
+        assert acts[1] == 1  # agent 1 may go north
+    # The filter forbids going straight back, like the training world.
+    mask = valid_action_masks(grid, np.array([[1, 1]]), np.array([[1, 0]]))
+    assert mask[0].tolist() == [True, True, True, False, True]
+    unfiltered = PolicyRunner(net, mode="greedy")
+    assert unfiltered.action_filter == "none" and unfiltered.decide([0], maps[:1], vecs[:1], valid=valid[:1])[0][0] == 1
+
+
+def ObservationBuilderFor(grid):
+    from primal.observation import ObservationBuilder
+
+    return ObservationBuilder(grid, distance_cap=75.0)

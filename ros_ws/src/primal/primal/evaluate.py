@@ -66,7 +66,7 @@ def cell_instances(cell: Cell, count: int, seed: int):
 
 
 class PlannerSpec:
-    """A planner named on the command line: ``primal``, ``primal-sample``, ``cbs``, ``odrm:E``, ``lacam``, ``prioritized``."""
+    """A planner named on the command line: ``primal[:MODE[:FILTER]]``, ``primal-sample``, ``cbs``, ``odrm:E``, ``lacam``, ``prioritized``."""
 
     def __init__(self, name: str, model: str | None, time_limits: dict[str, float], seed: int):
         self.name = name
@@ -74,9 +74,14 @@ class PlannerSpec:
         base, _, arg = name.partition(":")
         self.base = base
         if base in ("primal", "primal-sample"):
-            from .policy.rollout import PolicyRunner
+            from .policy.rollout import ACTION_FILTERS, DECISION_MODES, PolicyRunner
 
-            self.runner = PolicyRunner.from_file(model, mode="sample" if base == "primal-sample" else "greedy", seed=seed)
+            # primal[:MODE[:FILTER]]: the model's defaults unless named; primal-sample = primal:sample.
+            mode, _, action_filter = arg.partition(":")
+            mode = mode or ("sample" if base == "primal-sample" else None)
+            if (mode and mode not in DECISION_MODES) or (action_filter and action_filter not in ACTION_FILTERS):
+                raise InputError("--planners", f"{name!r}: use primal[:{'|'.join(DECISION_MODES)}[:{'|'.join(ACTION_FILTERS)}]]")
+            self.runner = PolicyRunner.from_file(model, mode=mode, seed=seed, action_filter=action_filter or None)
         elif base == "odrm":
             try:
                 self.epsilon = float(arg or 1.0)
@@ -233,7 +238,7 @@ def plot_study(doc: dict, path: str | os.PathLike) -> None:
 
 def add_arguments(p) -> None:
     p.add_argument("--cells", default="quick", help="'quick' (CI subset), 'paper' (the whole study) or SIZE:DENSITY:N[,N...];... (default: quick)")
-    p.add_argument("--planners", default="primal,odrm:10", help="comma-separated: primal, primal-sample, cbs, odrm:E, lacam, prioritized (default: primal,odrm:10)")
+    p.add_argument("--planners", default="primal,odrm:10", help="comma-separated: primal[:greedy|sample[:none|valid]] (default: the model's decision mode and action filter), primal-sample, cbs, odrm:E, lacam, prioritized (default: primal,odrm:10)")
     p.add_argument("--instances", type=int, default=20, help="instances per cell (default 20)")
     p.add_argument("--model", help="model file (default: the shipped model)")
     p.add_argument("--seed", type=int, default=0, help="seed of the instances and of sampled decisions")

@@ -22,6 +22,36 @@ import numpy as np
 from .grid import DELTAS, NUM_ACTIONS, STAY, Cell
 
 
+def valid_action_masks(grid: np.ndarray, positions: np.ndarray, previous: np.ndarray, agents=None) -> np.ndarray:
+    """bool (len(agents), 5): the training-mode action filter (paper Section III-B).
+
+    STAY is always valid; a move is valid into a free cell of the map that no
+    agent occupies, and not straight back to the cell the agent left at the
+    previous step (``previous`` = each agent's cell one step ago).  The
+    training world samples only these; at test time the policy may use the
+    same filter (``action_filter: valid``) instead of failing invalid moves.
+    """
+    positions = np.asarray(positions, dtype=np.int64).reshape(-1, 2)
+    previous = np.asarray(previous, dtype=np.int64).reshape(-1, 2)
+    who = np.arange(len(positions)) if agents is None else np.asarray(agents, dtype=np.int64)
+    if len(who) == 0:
+        return np.zeros((0, NUM_ACTIONS), dtype=bool)
+    h, w = grid.shape
+    occupied = np.zeros((h, w), dtype=bool)
+    occupied[positions[:, 1], positions[:, 0]] = True
+    here = positions[who]
+    targets = here[:, None, :] + DELTAS[None, :, :]  # (m, 5, 2)
+    x, y = targets[..., 0], targets[..., 1]
+    inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    xc, yc = np.clip(x, 0, w - 1), np.clip(y, 0, h - 1)
+    mask = inside & ~grid[yc, xc] & ~occupied[yc, xc]
+    moved = np.any(previous[who] != here, axis=1)
+    back = np.all(targets == previous[who][:, None, :], axis=2) & moved[:, None]
+    mask &= ~back
+    mask[:, STAY] = True
+    return mask
+
+
 @dataclass(frozen=True)
 class Rewards:
     """Reward structure (paper Table I and Section IV-A1)."""
@@ -98,24 +128,9 @@ class GridWorld:
         return 0 <= x < w and 0 <= y < h and not self.grid[y, x] and self.occupancy[y, x] < 0
 
     def valid_action_masks(self) -> np.ndarray:
-        """bool (n, 5): the actions each agent may take now under the training-mode rules.
-
-        STAY is always valid; a move is valid into a free cell of the map not
-        occupied by another agent, and not straight back to the cell the agent
-        left at the previous step.
-        """
-        n = self.num_agents
-        h, w = self.grid.shape
-        targets = self.positions[:, None, :] + DELTAS[None, :, :]  # (n, 5, 2)
-        x, y = targets[..., 0], targets[..., 1]
-        inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-        xc, yc = np.clip(x, 0, w - 1), np.clip(y, 0, h - 1)
-        mask = inside & ~self.grid[yc, xc] & (self.occupancy[yc, xc] < 0)
-        moved = np.any(self.previous != self.positions, axis=1)
-        back = np.all(targets == self.previous[:, None, :], axis=2) & moved[:, None]
-        mask &= ~back
-        mask[:, STAY] = True
-        return mask if n else np.zeros((0, NUM_ACTIONS), dtype=bool)
+        """bool (n, 5): the actions each agent may take now under the training-mode rules
+        (see :func:`valid_action_masks`)."""
+        return valid_action_masks(self.grid, self.positions, self.previous)
 
     def valid_actions(self, i: int) -> np.ndarray:
         """bool (5,): the actions agent ``i`` may take now (see :meth:`valid_action_masks`)."""

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..grid import Cell
 from ..observation import ObservationBuilder
+from ..world import valid_action_masks
 
 if TYPE_CHECKING:  # torch stays out of processes that only use the message types (the sim node)
     from .rollout import PolicyRunner
@@ -55,6 +56,7 @@ class FleetDecider:
         self.builder: ObservationBuilder | None = None
         self.last_step: int | None = None
         self._goals: dict[str, Cell] = {}  # robots with LSTM state, and the goal it was built for
+        self._last_cell: dict[str, Cell] = {}  # each robot's cell in the previous state (the action filter's "previous")
 
     @property
     def has_map(self) -> bool:
@@ -70,6 +72,7 @@ class FleetDecider:
         # Memories of another map mean nothing on this one.
         self.runner.reset(list(self._goals))
         self._goals.clear()
+        self._last_cell.clear()
         return True
 
     def decide(self, step: int, robots: Sequence[RobotView],
@@ -89,6 +92,7 @@ class FleetDecider:
                 warnings.append(f"fleet step went back from {self.last_step} to {step}: a new episode, memories reset")
                 self.runner.reset(list(self._goals))
                 self._goals.clear()
+                self._last_cell.clear()
         self.last_step = step
 
         h, w = self.grid.shape
@@ -121,8 +125,14 @@ class FleetDecider:
             return [], warnings
         for i, rid in zip(mine, keys):
             self._goals[rid] = goals[i]
-        maps, vectors = self.builder.build(np.array(cells).reshape(-1, 2), np.array(goals).reshape(-1, 2), agents=mine)
-        actions, probs = self.runner.decide(keys, maps, vectors, step=step)
+        positions = np.array(cells).reshape(-1, 2)
+        maps, vectors = self.builder.build(positions, np.array(goals).reshape(-1, 2), agents=mine)
+        valid = None
+        if self.runner.action_filter == "valid":
+            previous = np.array([self._last_cell.get(rid, c) for rid, c in zip(ids, cells)]).reshape(-1, 2)
+            valid = valid_action_masks(self.grid, positions, previous, agents=mine)
+        self._last_cell = dict(zip(ids, cells))
+        actions, probs = self.runner.decide(keys, maps, vectors, step=step, valid=valid)
         return [Decision(rid, step + 1, int(a), p) for rid, a, p in zip(keys, actions, probs)], warnings
 
 

@@ -22,6 +22,9 @@ from .model_io import load_model
 from .network import PrimalNet
 
 DECISION_MODES = ("greedy", "sample")
+# "none": an invalid choice fails and the agent stays (the paper's test rule);
+# "valid": choose among the training-mode valid actions only (primal.world.valid_action_masks).
+ACTION_FILTERS = ("none", "valid")
 
 
 def _splitmix64(x: np.ndarray) -> np.ndarray:
@@ -46,9 +49,14 @@ class PolicyRunner:
     "sample" draws from the policy's distribution.
     """
 
-    def __init__(self, net: PrimalNet, meta: dict | None = None, mode: str = "greedy", seed: int | None = None):
+    def __init__(self, net: PrimalNet, meta: dict | None = None, mode: str = "greedy", seed: int | None = None,
+                 action_filter: str | None = None):
         if mode not in DECISION_MODES:
             raise ValueError(f"decision mode {mode!r} is not one of {DECISION_MODES}")
+        action_filter = action_filter or (meta or {}).get("action_filter", "none")
+        if action_filter not in ACTION_FILTERS:
+            raise ValueError(f"action filter {action_filter!r} is not one of {ACTION_FILTERS}")
+        self.action_filter = action_filter
         self.net = net.eval()
         self.meta = meta or {}
         self.mode = mode
@@ -58,10 +66,10 @@ class PolicyRunner:
         self._state: dict[Hashable, tuple[torch.Tensor, torch.Tensor]] = {}
 
     @classmethod
-    def from_file(cls, path=None, mode: str | None = None, seed: int | None = None) -> "PolicyRunner":
-        """Load a model file; ``mode`` None takes the decision mode the model was shipped with."""
+    def from_file(cls, path=None, mode: str | None = None, seed: int | None = None, action_filter: str | None = None) -> "PolicyRunner":
+        """Load a model file; ``mode``/``action_filter`` None take what the model was shipped with."""
         net, meta = load_model(path)
-        return cls(net, meta, mode or meta.get("decision_mode", "greedy"), seed)
+        return cls(net, meta, mode or meta.get("decision_mode", "greedy"), seed, action_filter)
 
     def observation_builder(self, grid: np.ndarray) -> ObservationBuilder:
         return ObservationBuilder(grid, fov=self.net.config.fov, distance_cap=self.distance_cap)
@@ -82,11 +90,14 @@ class PolicyRunner:
         return _splitmix64(ids * np.uint64(0x9E3779B97F4A7C15) ^ np.uint64((self.seed << 32) ^ int(step)))
 
     @torch.no_grad()
-    def decide(self, keys: Sequence[Hashable], maps: np.ndarray, vectors: np.ndarray, step: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def decide(self, keys: Sequence[Hashable], maps: np.ndarray, vectors: np.ndarray, step: int | None = None,
+               valid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Actions (int, (n,)) and probabilities ((n, 5)) for agents ``keys`` given their observations.
 
         Each agent's LSTM state is carried from its previous call.  ``step``
         makes sampled decisions reproducible per agent (see :meth:`_draws`).
+        With the "valid" action filter, ``valid`` (bool (n, 5)) restricts the
+        choice, and the probabilities returned are the renormalised ones used.
         """
         n = len(keys)
         if n == 0:
@@ -98,6 +109,9 @@ class PolicyRunner:
         for i, k in enumerate(keys):
             self._state[k] = (h[i : i + 1], c[i : i + 1])
         probs = torch.softmax(logits, dim=1).numpy().astype(np.float32)
+        if self.action_filter == "valid" and valid is not None:
+            probs = probs * valid
+            probs /= probs.sum(axis=1, keepdims=True).clip(min=1e-12)
         if self.mode == "greedy":
             actions = probs.argmax(axis=1)
         else:
@@ -136,7 +150,8 @@ class Episode:
 
     def policy_step(self) -> StepResult:
         maps, vectors = self.builder.build(self.world.positions, self.world.goals)
-        actions, _ = self.runner.decide(self.keys, maps, vectors, step=self.steps)
+        valid = self.world.valid_action_masks() if self.runner.action_filter == "valid" else None
+        actions, _ = self.runner.decide(self.keys, maps, vectors, step=self.steps, valid=valid)
         return self.execute(actions)
 
     def execute(self, actions: Sequence[int], order: Sequence[int] | None = None) -> StepResult:
