@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import signal
+import sys
 from pathlib import Path
 
 
@@ -27,6 +29,8 @@ def run(args: argparse.Namespace) -> int:
         fields = sorted(k for k in new if k not in RESUMABLE_CHANGES and old.get(k) != new[k])
         raise InputError(args.config, f"differs from the config {saved} was started with in {fields}; use a new --run-dir")
     trainer = Trainer(cfg, args.run_dir)
+    # A plain `kill` must still stop the expert processes (the trainer's finally block closes them).
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     if args.eval_only:
         for row in trainer.evaluate():
             print(f"{row['mode']:>7} {row['cell']:>12}: success {100 * row['success']:.0f}%  mean steps {row['mean_steps']:.1f}")
