@@ -69,7 +69,7 @@ def test_train_resume_and_curves(tmp_path):
     assert {x["kind"] for x in rows} <= {"il", "rl"}
     assert any(x["kind"] == "rl" and x["loss_value"] for x in rows) or all(x["kind"] == "il" for x in rows)
     evals = list(csv.DictReader(open(run / "eval.csv")))
-    assert {e["mode"] for e in evals} == {"greedy", "sample"}
+    assert {e["mode"] for e in evals} == {"greedy", "sample", "sample+valid"}
     net, meta = load_model(run / "model.safetensors")
     assert net.config.hidden == 16 and meta["training"]["round"] == 4
     # A changed config must not silently continue the old run.

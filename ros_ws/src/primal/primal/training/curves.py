@@ -50,7 +50,7 @@ def plot_curves(run_dir: str | Path) -> Path:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
     ax = axes.flat[5]
-    for mode, style in (("greedy", "-"), ("sample", "--")):
+    for mode, style in (("greedy", "-"), ("sample", "--"), ("sample+valid", ":")):
         cells = sorted({r["cell"] for r in evals if r["mode"] == mode})
         for cell in cells:
             pts = [(float(r["episodes"]), float(r["success"])) for r in evals if r["mode"] == mode and r["cell"] == cell]

@@ -361,9 +361,10 @@ class Trainer:
     # ----------------------------------------------------------------- evaluation
     def evaluate(self) -> list[dict]:
         rows = []
-        runner = PolicyRunner(self.net, self.model_metadata())
-        for mode in ("greedy", "sample"):
-            runner.mode = mode
+        # The paper's test rule (greedy, invalid moves fail), sampling, and sampling among valid moves.
+        for mode, action_filter in (("greedy", "none"), ("sample", "none"), ("sample", "valid")):
+            runner = PolicyRunner(self.net, self.model_metadata(), mode=mode, action_filter=action_filter)
+            label = mode if action_filter == "none" else f"{mode}+{action_filter}"
             for size, density, agents in self.cfg.eval_cells:
                 size, agents = int(size), int(agents)
                 rng = np.random.default_rng(12345 + size * 1000 + agents)  # the same instances every time
@@ -374,7 +375,7 @@ class Trainer:
                     solved += res.solved
                     steps.append(res.steps)
                 rows.append({
-                    "round": self.round, "episodes": self.episodes, "wall_s": round(self.wall_s, 1), "mode": mode,
+                    "round": self.round, "episodes": self.episodes, "wall_s": round(self.wall_s, 1), "mode": label,
                     "cell": f"{size}/{density}/{agents}", "success": solved / self.cfg.eval_instances, "mean_steps": float(np.mean(steps)),
                 })
         self.net.train()
