@@ -61,12 +61,15 @@ def read_run(tmp_path):
 
 def test_a_killed_planners_robot_stays_an_obstacle_and_a_restarted_one_finishes(
         ros_node, ros_executor, ros_processes, tmp_path):
-    sim = start_sim(ros_processes, tmp_path, 4, "step_timeout_s:=0.4", "max_steps:=150", "step_period_s:=0.3")
+    sim = start_sim(ros_processes, tmp_path, 4, "step_timeout_s:=0.4", "max_steps:=150", "step_period_s:=0.5")
     planners = {f"robot_{i}": start_planner(ros_processes, f"robot_{i}") for i in range(4)}
     states, sub = watch_states(ros_node)
     wait_for_publishers(sub, executor=ros_executor, processes=[sim])
-    wait_until(lambda: 2 in states, "state 2", executor=ros_executor, processes=[sim], timeout=60)
-    ros_processes.stop(planners["robot_1"])  # robot_1's goal is 7 cells away: it is not there yet
+    # Any state from 2 on (the sim may have stepped before this subscriber matched).
+    wait_until(lambda: states and max(states) >= 2, "state 2", executor=ros_executor, processes=[sim], timeout=60)
+    # kill -9 at once: robot_1's goal is 7 cells (3.5 s of steps) away, so it is not there yet
+    # however well the policy drives it (a graceful stop could take long enough for it to arrive).
+    ros_processes.stop(planners["robot_1"], grace_s=0.0)
     killed_at = max(states)
     wait_until(lambda: max(states) >= killed_at + 6, "6 steps without robot_1's planner", executor=ros_executor,
                processes=[sim], timeout=60)
@@ -101,7 +104,7 @@ def test_robots_added_removed_and_goals_changed_at_runtime_all_finish(ros_node, 
                for srv, t in (("add_robot", AddRobot), ("remove_robot", RemoveRobot), ("set_goal", SetGoal))}
     for c in clients.values():
         wait_for_service(c, executor=ros_executor, processes=[sim])
-    wait_until(lambda: 2 in states, "state 2", executor=ros_executor, processes=[sim], timeout=60)
+    wait_until(lambda: states and max(states) >= 2, "state 2", executor=ros_executor, processes=[sim], timeout=60)
 
     def call(srv, request):
         future = clients[srv].call_async(request)
