@@ -259,7 +259,8 @@ class SimNode(Node):
                 self.get_logger().warning(f"{rid}: no arrival report: held stalled at {self.sim.robots[rid].cell}")
         if self._pending:
             return False
-        for rid, at in self._report_at.items():
+        # Not while the scene starts (planners loading torch can starve a bridge for seconds).
+        for rid, at in (self._report_at.items() if self.sim.step >= 1 else ()):
             if now - at > self.params["physical_stale_s"]:
                 self.sim.hold(rid, STATUS_STALE, f"no report for {self.params['physical_stale_s']} s")
         return True
