@@ -153,7 +153,14 @@ def test_hybrid_fleet_with_emulated_physical_robots_reaches_every_goal_safely(ro
     assert all(r["moves"] > 0 for r in summary["robots"][:2])
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     steps = [e for e in events if e["event"] == "step"]
-    assert len(steps) == summary["steps"] and not [e for e in events if e["event"] == "hold"]
+    assert len(steps) == summary["steps"]
+    # A start-up hold (a pose late while the planners load torch) must be released before the first step.
+    assert all(e["step"] == 0 for e in events if e["event"] == "hold"), events
+    held = set()
+    for e in events[:events.index(steps[0])]:
+        if e["event"] in ("hold", "release"):
+            held = held | {e["robot_id"]} if e["event"] == "hold" else held - {e["robot_id"]}
+    assert not held, events
     for e in steps:
         before = {r["robot_id"]: (r["from"]["x"], r["from"]["y"]) for r in e["robots"]}
         after = {r["robot_id"]: (r["to"]["x"], r["to"]["y"]) for r in e["robots"]}

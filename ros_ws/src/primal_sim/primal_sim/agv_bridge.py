@@ -200,7 +200,8 @@ class AgvBridge(Node):
 
     def on_timer(self) -> None:
         self._update()
-        if self.grid is None:
+        # Silent until it can place its robot: the sim holds a robot whose bridge never reported.
+        if self.grid is None or self.pose is None:
             return
         if not self.joined:
             self._join()

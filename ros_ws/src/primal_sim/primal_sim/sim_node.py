@@ -340,6 +340,9 @@ class SimNode(Node):
             names = ", ".join(waiting[:REPORTED_PER_TICK]) + (f" and {len(waiting) - REPORTED_PER_TICK} more"
                                                                if len(waiting) > REPORTED_PER_TICK else "")
             self.get_logger().warning(f"step {self.sim.step + 1}: no move from {names}; they stay")
+        for rid, robot in self.sim.robots.items():
+            if robot.kind == KIND_PHYSICAL and rid not in self._report_at:
+                self.sim.hold(rid, STATUS_STALE, "its bridge has not reported")
         event = self.sim.advance()
         if self._bridge_io:
             self._send_commands(event)
