@@ -5,8 +5,8 @@ The same FleetSim the sim node wraps and the same FleetDecider the fleet
 planner node runs, in one process: every step is checked against the safety
 invariant (primal.eventlog.step_violations) and the process's resident memory
 is sampled, so growth step over step shows.  Prints one summary; exit 1 on a
-violation.  (Through real nodes, 1,024 robots are rclpy-bound: see
-scripts/bench_fleet_latency.py.)
+violation.  The same soak through real nodes: scripts/soak_fleet_ros.py
+(which shares this file's instance and memory-trend code).
 
     python scripts/soak_fleet.py [--robots 1024] [--size 160] [--density 0.0] [--steps 300]
 """
@@ -19,27 +19,51 @@ import time
 
 import numpy as np
 import psutil
-import torch
 
-from primal.eventlog import step_violations
-from primal.fleet import FleetSim
-from primal.instances import random_instance
-from primal.policy.fleet_decider import FleetDecider, RobotView
-from primal.policy.rollout import PolicyRunner
+from primal.instances import Instance, random_instance
+
+
+def soak_parser(description: str, steps: int) -> argparse.ArgumentParser:
+    """The options both soaks take: the instance, its length, the model."""
+    ap = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robots", type=int, default=1024)
+    ap.add_argument("--size", type=int, default=160, help="side of the square world")
+    ap.add_argument("--density", type=float, default=0.0, help="obstacle density")
+    ap.add_argument("--steps", type=int, default=steps)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--model", help="model file (default: the shipped model)")
+    return ap
+
+
+def soak_instance(args) -> Instance:
+    return random_instance(np.random.default_rng(args.seed), args.size, args.density, args.robots)
+
+
+def rss_trend(steps, rss) -> tuple[float, float]:
+    """Memory growth of samples ``rss`` (MiB) taken at ``steps``: (least-squares slope in MiB per 100 steps,
+    mean of the last tenth minus mean of the second tenth); both over the samples after the first tenth,
+    so start-up allocation does not count.  NaN with too few samples."""
+    steps, rss = np.asarray(steps, dtype=float), np.asarray(rss, dtype=float)
+    tenth = len(rss) // 10
+    if tenth < 1 or len(set(steps[tenth:])) < 2:
+        return float("nan"), float("nan")
+    slope = np.polyfit(steps[tenth:], rss[tenth:], 1)[0] * 100
+    return float(slope), float(rss[-tenth:].mean() - rss[tenth:2 * tenth].mean())
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--robots", type=int, default=1024)
-    ap.add_argument("--size", type=int, default=160)
-    ap.add_argument("--density", type=float, default=0.0)
-    ap.add_argument("--steps", type=int, default=300)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--model", help="model file (default: the shipped model)")
+    ap = soak_parser(__doc__, steps=300)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
+    import torch
+
+    from primal.eventlog import step_violations
+    from primal.fleet import FleetSim
+    from primal.policy.fleet_decider import FleetDecider, RobotView
+    from primal.policy.rollout import PolicyRunner
+
     torch.set_num_threads(args.threads)
-    inst = random_instance(np.random.default_rng(args.seed), args.size, args.density, args.robots)
+    inst = soak_instance(args)
     sim = FleetSim(inst.grid, seed=args.seed)
     for i, (s, g) in enumerate(zip(inst.starts, inst.goals)):
         sim.add_robot(f"robot_{i}", s, g)
@@ -67,11 +91,11 @@ def main() -> int:
         if sim.step % 50 == 0:
             print(f"step {sim.step}: {np.median(times[-50:]) * 1000:.0f} ms/step, RSS {rss[-1]:.0f} MiB, "
                   f"{sum(r.cell == r.goal for r in sim.state())}/{args.robots} on goal", flush=True)
-    tenth = max(1, len(rss) // 10)
-    growth = np.mean(rss[-tenth:]) - np.mean(rss[tenth : 2 * tenth]) if len(rss) >= 20 else float("nan")
+    slope, growth = rss_trend(range(1, len(rss) + 1), rss)
     print(f"soak: {args.robots} robots on {args.size}x{args.size} (density {args.density}), {sim.step} steps, "
           f"{checked} robot-steps checked, {violations} violations; median step {np.median(times) * 1000:.0f} ms; "
-          f"RSS {rss[0]:.0f} -> {rss[-1]:.0f} MiB (last tenth minus second tenth: {growth:+.1f} MiB)")
+          f"RSS {rss[0]:.0f} -> {rss[-1]:.0f} MiB (last tenth minus second tenth: {growth:+.1f} MiB; "
+          f"slope {slope:+.2f} MiB/100 steps)")
     return 1 if violations else 0
 
 

@@ -9,8 +9,9 @@
   map is one warning, robots outside the new map get no move, and it still
   plans; bad model files stop it at start-up with one error line, exit 2.
 
-The sim does not consume ``map``: it is the map's publisher, and its map is
-the read-only ``map_path`` parameter (see README, Reliability).
+The sim does not consume ``map``: it is the map's publisher, from its
+``map_path`` parameter; a new map mid-run goes through its ``fleet/load_map``
+service (tests/test_faults.py; README, Reliability).
 """
 
 import json

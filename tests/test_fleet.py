@@ -277,3 +277,59 @@ def test_constants_match_the_messages():
                                  msg.RobotState.STATUS_ON_GOAL, msg.RobotState.STATUS_STALLED,
                                  msg.RobotState.STATUS_LOST, msg.RobotState.STATUS_STALE,
                                  msg.RobotState.STATUS_RESCUE]
+
+
+def test_a_smaller_map_mid_run_holds_the_robots_it_strands_lost_and_the_others_go_on(tmp_path):
+    from primal.eventlog import replay
+    from primal.fleet import STATUS_LOST
+
+    big = grid_from(["......", "......", "......", "......"])  # 6 x 4
+    small = grid_from([".#..", "....", "...."])  # 4 x 3: (1, 2) becomes an obstacle
+    sim = fleet(("out", (5, 3), (5, 0)), ("blocked", (1, 2), (0, 2)), ("far_goal", (3, 1), (5, 1)),
+                ("ok", (0, 0), (3, 0)), ("west", (2, 2), (0, 1)), grid=big)
+    lost = sim.set_map(small, "small.map")
+    assert sorted(lost) == ["blocked", "far_goal", "out"]
+    assert "outside the new 4x3 map" in lost["out"] and "an obstacle" in lost["blocked"]
+    assert "goal (5, 1)" in lost["far_goal"]
+    assert all(sim.robots[r].status == STATUS_LOST for r in lost)
+    # The step waits for nobody it strands, and their moves do not run (nobody is teleported either).
+    assert sorted(sim.waiting_for()) == ["ok", "west"]
+    for rid, action in (("ok", EAST), ("west", WEST), ("blocked", WEST), ("far_goal", EAST)):
+        sim.submit_move(rid, 1, action)
+    assert sim.missing_count() == 0
+    event = sim.advance()
+    cells = {rid: r.cell for rid, r in sim.robots.items()}
+    assert cells == {"out": (5, 3), "blocked": (1, 2), "far_goal": (3, 1), "ok": (1, 0), "west": (2, 2)}
+    assert record(event, "blocked")["executed"] == STAY and record(event, "blocked")["failed"]
+    # "west" could not enter the stranded robot's cell; nor can anyone step off the new map.
+    assert record(event, "west")["failed"]
+    with pytest.raises(InputError, match="not a free cell"):
+        sim.set_goal("out", (0, 2))
+    with pytest.raises(InputError, match="outside the 4x3 map"):
+        sim.add_robot("late", (5, 0), (0, 1))
+    sim.release("blocked")  # e.g. a bridge reporting the robot fine: the map still strands it
+    assert sim.robots["blocked"].status == STATUS_LOST
+    sim.set_goal("far_goal", (3, 2))  # a goal on the new map releases a robot lost for its goal alone
+    assert sim.robots["far_goal"].held is None
+    sim.submit_move("ok", 2, EAST)
+    sim.submit_move("far_goal", 2, NORTH)
+    sim.advance()
+    assert sim.robots["far_goal"].cell == (3, 2) and sim.robots["ok"].cell == (2, 0)
+    assert sim.set_map(small) == {}  # the same map again changes nothing
+    assert sorted(sim.set_map(big)) == []  # the big map back: everyone is free again
+    assert all(r.held is None for r in sim.robots.values())
+    sim.submit_move("out", 3, SOUTH)
+    sim.advance()
+    assert sim.robots["out"].cell == (5, 2)
+    events = sim.pop_events()
+    kinds = [e["event"] for e in events]
+    assert kinds.count("map") == 2 and kinds.count("hold") == 3 and kinds.count("release") == 3
+    log = tmp_path / "events.jsonl"
+    log.write_text("".join(json.dumps(e) + "\n" for e in events))
+    (tmp_path / "summary.json").write_text(json.dumps(sim.summary()))
+    report = replay(log, tmp_path / "summary.json")
+    assert report.ok and report.steps == 3, report.violations
+    # A log whose map event hides a stranded robot is caught.
+    forged = [dict(e, lost=[]) if e["event"] == "map" else e for e in events]
+    log.write_text("".join(json.dumps(e) + "\n" for e in forged))
+    assert any("not listed lost" in v for v in replay(log).violations)

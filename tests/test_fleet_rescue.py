@@ -160,3 +160,42 @@ def test_nothing_to_plan_is_no_claim_and_a_failed_plan_waits_before_trying_again
     rescuer = FleetRescuer(GRID, stall_steps=1)
     outs = [rescuer.on_state(step, infos(sim)) for step in range(3)]
     assert outs[1].failed.startswith("every movable robot") and all(o.claim is None for o in outs)
+
+
+def test_a_silent_rescue_planner_s_robots_go_back_to_their_planners():
+    sim = fleet()
+    rescuer = FleetRescuer(GRID, stall_steps=1)
+    sim.start()
+    assert sim.hand_back_rescue("timeout") == []  # nobody under rescue: nothing to hand back, no event
+    assert rescuer.on_state(sim.step, infos(sim)).claim is None
+    sim.advance()
+    out = rescuer.on_state(sim.step, infos(sim))
+    sim.set_rescue(out.claim.robot_ids, out.claim.step, out.claim.reason)
+    sim.advance()
+    out = rescuer.on_state(sim.step, infos(sim))  # the claim is in effect: the rescue's first moves
+    for rid, action in out.moves.items():
+        sim.submit_move(rid, sim.step + 1, action, RESCUE)
+    sim.advance()
+    sim.pop_events()
+    # Then the rescue planner says nothing (died): the sim takes its robots back, by the path of an empty claim.
+    assert sim.hand_back_rescue("timeout", silent_s=2.5) == ["a", "b", "c", "d"]
+    assert sim.pop_events() == [{"event": "rescue", "fleet_step": 3, "step": 3, "robots": [], "reason": "timeout",
+                                 "planned_steps": 0, "runtime_s": 0.0, "handed_back": ["a", "b", "c", "d"],
+                                 "silent_s": 2.5}]
+    with pytest.raises(InputError, match="under rescue"):
+        sim.submit_move("a", 4, STAY, "primal")  # applied with the next resolved step, as any claim
+    sim.advance()
+    assert all(r.planner == "none" and r.status != STATUS_RESCUE for r in sim.robots.values())
+    sim.submit_move("a", 5, STAY, "primal")
+    with pytest.raises(InputError, match="not under rescue"):
+        sim.submit_move("b", 5, STAY, RESCUE)
+    sim.advance()
+    assert sim.robots["a"].planner == "primal"
+    summary = sim.summary()
+    assert summary["rescue_timeouts"] == 1 and [r["reason"] for r in summary["rescues"]] == ["stall"]
+
+    # The rescue planner comes back: its plan is void, and it rescues again at the next stall.
+    out = rescuer.on_state(sim.step, infos(sim))
+    assert out.claim is None and not out.moves and not rescuer.active and "plan dropped" in out.failed
+    claims, _ = run(sim, rescuer, lambda r: STAY)
+    assert sim.solved() and (claims[0].step, claims[0].reason) == (6, "stall")

@@ -74,3 +74,37 @@ def test_grid_move_crosses_processes(ros_node, ros_executor, ros_processes):
     ros_processes.stop(publisher)
     assert publisher.returncode == 0, publisher.describe()
     assert ros_processes.killed == [], "the publisher ignored SIGINT"
+
+
+def test_run_node_spins_a_finishing_node_without_piling_callbacks_on_its_future(ros_domain_id):
+    """The sim spins until its ``finished`` future is done; rclpy's spin_until_future_complete (this
+    version) added a done callback on every spin, a leak of one per callback run (70 KB a step at 256
+    robots, found by scripts/soak_fleet_ros.py)."""
+    from rclpy.node import Node
+    from rclpy.task import Future
+
+    from primal_planner.interface import run_node
+
+    class CountingFuture(Future):
+        added = 0
+
+        def add_done_callback(self, callback):
+            CountingFuture.added += 1
+            super().add_done_callback(callback)
+
+    class Finishing(Node):
+        def __init__(self):
+            super().__init__("finishing_probe")
+            self.finished = CountingFuture()
+            self.ticks = 0
+            self.create_timer(0.0, self._tick)
+
+        def _tick(self):
+            self.ticks += 1
+            if self.ticks == 500:
+                self.finished.set_result("done")
+
+    nodes = []
+    assert run_node(lambda: nodes.append(Finishing()) or nodes[0], "finishing_probe", args=[]) == 0
+    assert nodes[0].ticks >= 500 and nodes[0].finished.result() == "done"
+    assert CountingFuture.added <= 1

@@ -114,3 +114,83 @@ def test_a_fleet_that_progresses_gets_nothing_from_the_rescue_planner(ros_node, 
     assert all(r["source"] == "primal" for e in events if e["event"] == "step" for r in e["robots"])
     rescue.assert_running()
     assert claims == [] and "rescue (" not in rescue.stderr()
+
+
+def test_a_killed_rescue_planner_s_robots_go_back_to_their_planners(ros_node, ros_executor, ros_processes, tmp_path):
+    """SIGKILL of the rescue planner while it commands the whole fleet: the sim hands the robots back after
+    rescue_timeout_s, the planners move them again, the scene goes on, and a rescue planner started again
+    finishes it; every step of the log passes the replay check."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    import psutil
+
+    from primal_msgs.msg import FleetState
+
+    from primal_planner.interface import STATE_QOS
+    from ros_helpers import clean_fastdds_shm
+
+    states = {}
+    ros_node.create_subscription(FleetState, "fleet/state", lambda m: states.setdefault(m.step, m), STATE_QOS)
+    model = write_stay_model(tmp_path / "stay.safetensors")
+    summary_path, events_path = tmp_path / "summary.json", tmp_path / "events.jsonl"
+    # A step at least every 0.4 s: the rescue's plan takes seconds, time to kill it halfway.
+    proc = ros_processes.start([
+        BRINGUP, "--map", MAP, "--scen", SCEN, "--agents", "6", "--max-steps", "150", "--fleet-planner",
+        "--model", model, "--rescue", "--stall-steps", "3", "--step-timeout", "2", "--step-period", "0.4",
+        "--rescue-timeout", "1.5", "--summary", summary_path, "--event-log", events_path,
+        "--rrd", tmp_path / "run.rrd"], name="fleet_bringup")
+
+    def commanding():  # a state in which rescue moves were executed (the policy only ever stays)
+        return next((k for k, m in states.items()
+                     if any(r.planner == "rescue" and r.last_action != STAY for r in m.robots)), None)
+
+    try:
+        wait_until(lambda: commanding() is not None, "rescue moves", executor=ros_executor, processes=[proc],
+                   timeout=120)
+        rescue = next(c for c in psutil.Process(proc.pid).children() if str(RESCUE) in " ".join(c.cmdline()))
+        os.kill(rescue.pid, signal.SIGKILL)
+        killed_at = max(states)
+        assert not states[killed_at].robots or not all(
+            (r.cell.x, r.cell.y) == (r.goal.x, r.goal.y) for r in states[killed_at].robots)
+        wait_until(lambda: any(k > killed_at and all(r.planner != "rescue" for r in m.robots)
+                               for k, m in states.items()), "the robots handed back", executor=ros_executor,
+                   processes=[proc], timeout=30)
+        again = ros_processes.start([RESCUE, "--ros-args", "-p", "stall_steps:=3"], name="rescue_planner_again")
+        wait_until(lambda: proc.returncode is not None, "fleet_bringup to finish", executor=ros_executor,
+                   processes=[again], timeout=120)
+    finally:
+        clean_fastdds_shm()  # the killed planner's shared memory
+    assert proc.returncode == 0, proc.describe()
+    assert "warning: rescue_planner exited with status -9; the scene goes on without it" in proc.stdout()
+    summary = json.loads(summary_path.read_text())
+    assert summary["solved"] and summary["rescue_timeouts"] == 1, summary
+    assert summary["failed_moves"] == 0
+
+    events = [json.loads(line) for line in events_path.read_text().splitlines()]
+    claims = [e for e in events if e["event"] == "rescue"]
+    (timeout,) = [e for e in claims if e["reason"] == "timeout"]
+    ids = sorted(r["robot_id"] for r in summary["robots"])
+    assert claims[0]["reason"] == "stall" and sorted(timeout["handed_back"]) == ids and 1.5 < timeout["silent_s"] < 5
+    assert timeout["fleet_step"] >= killed_at
+    steps = {e["step"]: e for e in events if e["event"] == "step"}
+    # The step the timeout resolved had nobody's moves for them; from the next one the planners' again.
+    handed = timeout["fleet_step"] + 1
+    assert {r["move"] for r in steps[handed]["robots"]} == {"missing"}
+    assert {r["source"] for r in steps[handed + 1]["robots"]} == {"primal"}
+    again_at = next(e["fleet_step"] for e in claims if e["fleet_step"] > timeout["fleet_step"] and e["robots"])
+    assert all(r["source"] != "rescue" for k in range(handed, again_at + 2) for r in steps[k]["robots"])
+    assert any(r["source"] == "rescue" for r in steps[max(steps)]["robots"])
+    # The Rerun view: a line per claim, and one for the sim's hand-back.
+    from test_fleet_viz import read
+
+    lines = [t[0] for t in read(tmp_path / "run.rrd", "/fleet/rescue")["TextLog:text"]]
+    kinds = [line.split(" at step")[0] for line in lines]
+    # (The restarted planner may still hand back after the solved state the sim ended on.)
+    assert kinds[:3] == ["rescue (stall)", "rescue ended (timeout: the sim took them back)", "rescue (stall)"]
+    assert kinds[3:] in ([], ["rescue ended (done)"]), lines
+    check = subprocess.run([sys.executable, str(DATA.parents[1] / "scripts" / "check_event_log.py"), str(events_path),
+                            "--summary", str(summary_path)], capture_output=True, text=True, timeout=60)
+    assert check.returncode == 0 and ", 0 violations" in check.stdout, check.stdout + check.stderr

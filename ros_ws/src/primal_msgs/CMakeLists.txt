@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/AddRobot.srv"
   "srv/RemoveRobot.srv"
   "srv/SetGoal.srv"
+  "srv/LoadMap.srv"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

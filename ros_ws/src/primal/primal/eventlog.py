@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import os
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,14 +24,21 @@ from .errors import InputError
 from .grid import DELTAS, NUM_ACTIONS, STAY, Cell
 
 
-def step_violations(grid: np.ndarray, before: Mapping[str, Cell], after: Mapping[str, Cell]) -> list[str]:
-    """Every way the step ``before -> after`` (robot id -> cell) breaks the safety invariant; [] if none."""
+def step_violations(grid: np.ndarray, before: Mapping[str, Cell], after: Mapping[str, Cell],
+                    stranded: Collection[str] = ()) -> list[str]:
+    """Every way the step ``before -> after`` (robot id -> cell) breaks the safety invariant; [] if none.
+
+    ``stranded``: robots a map replaced at runtime left off the map or on an
+    obstacle; staying there is no violation (the step did not put them there).
+    """
     h, w = grid.shape
     out = []
     if set(before) != set(after):
         out.append(f"robots changed during the step: {sorted(set(before) ^ set(after))}")
     for rid, (x, y) in after.items():
-        if not (0 <= x < w and 0 <= y < h):
+        if rid in stranded and before.get(rid) == (x, y):
+            pass
+        elif not (0 <= x < w and 0 <= y < h):
             out.append(f"{rid} is at {(x, y)}, outside the {w}x{h} map")
         elif grid[y, x]:
             out.append(f"{rid} is at {(x, y)}, an obstacle")
@@ -92,7 +99,10 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
     The map comes from the log's ``start`` event (``grid`` overrides it).  A
     log a restarted sim (``resume_from``) appended to holds a second run: its
     robots (added again, then a second ``start``) must be on the cells the
-    first run left them on, and the summary is the last run's.  A malformed
+    first run left them on, and the summary is the last run's.  A ``map``
+    event (a map replaced mid-run) is the map from then on: every robot it
+    leaves off the map or on an obstacle must be listed lost, and may only
+    stay where it is.  A malformed
     log raises InputError naming the line; what the log shows the fleet doing
     wrong is a violation in the report.
     """
@@ -107,6 +117,7 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
     counts: dict[str, Counter] = {}
     run_rejected = 0  # rejected moves of the last run (what its summary counts)
     adds: list[tuple[str, dict]] = []  # add_robot events after a start: runtime adds, or a restarted sim's
+    stranded: set[str] = set()  # robots the last map event left on a cell off the map or blocked
 
     def add(where, e):
         rid = e["robot_id"]
@@ -115,8 +126,9 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
         cell = _cell(e["cell"])
         if cell in robots.values():
             bad(f"{where}: {rid} added on occupied cell {cell}")
-        if grid is not None and not (0 <= cell[0] < grid.shape[1] and 0 <= cell[1] < grid.shape[0]
-                                     and not grid[cell[1], cell[0]]):
+        # A map-lost robot of a run that a restarted sim resumes is added again where the map stranded it.
+        if grid is not None and rid not in stranded and not (
+                0 <= cell[0] < grid.shape[1] and 0 <= cell[1] < grid.shape[0] and not grid[cell[1], cell[0]]):
             bad(f"{where}: {rid} added on {cell}, an obstacle or off the map")
         robots[rid], goals[rid], counts[rid] = cell, _cell(e["goal"]), Counter()
         joined[rid] = step + 2 if started else 0
@@ -167,6 +179,7 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
                 rid = e["robot_id"]
                 if robots.pop(rid, None) is None:
                     bad(f"{where}: removed unknown robot {rid}")
+                stranded.discard(rid)
                 goals.pop(rid, None)
                 joined.pop(rid, None)
                 counts.pop(rid, None)
@@ -174,6 +187,12 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
                 if e["robot_id"] not in goals:
                     bad(f"{where}: goal set for unknown robot {e['robot_id']}")
                 goals[e["robot_id"]] = _cell(e["goal"])
+            elif kind == "map":
+                grid = grid_from_rows(e["map"].get("rows"), f"{where}: map")
+                h, w = grid.shape
+                stranded = {rid for rid, (x, y) in robots.items() if not (0 <= x < w and 0 <= y < h) or grid[y, x]}
+                if stranded - set(e["lost"]):
+                    bad(f"{where}: the new map strands {sorted(stranded - set(e['lost']))}, not listed lost")
             elif kind == "rejected_move":
                 report.rejected_moves += 1
                 run_rejected += 1
@@ -212,7 +231,8 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
                     c["missing_moves"] += r["move"] == "missing"
                 if sorted(e["order"]) != sorted(ids):
                     bad(f"{where}: execution order {e['order']} is not a permutation of the robots")
-                bad_step = step_violations(grid, before, after)
+                bad_step = step_violations(grid, before, after, stranded)
+                stranded = {rid for rid in stranded if after.get(rid) == before.get(rid)}
                 report.violations += [f"{where}: step {step}: {v}" for v in bad_step]
                 robots.update(after)
                 solved = bool(robots) and all(robots[r] == goals[r] for r in robots)

@@ -197,7 +197,9 @@ class FleetSim:
         self.rescued: frozenset[str] = frozenset()  # robots the rescue planner commands (see set_rescue)
         self._next_rescue: frozenset[str] | None = None  # a claim applied with the next resolved step
         self.rescues: list[dict] = []
+        self.rescue_timeouts = 0  # hand-backs of a silent rescue planner's robots (hand_back_rescue)
         self._regions: np.ndarray | None = None  # connected free regions, computed on the first goal check
+        self._map_lost: set[str] = set()  # robots held LOST because a new map strands them (see set_map)
 
     # --- robots ------------------------------------------------------------------
     @property
@@ -215,6 +217,8 @@ class FleetSim:
 
     def _check_goal(self, robot_id: str, goal, cell: Cell) -> Cell:
         goal = self._check_cell(goal, robot_id, "goal")
+        if self._off_map(cell):
+            raise InputError(robot_id, f"its cell {cell} is not a free cell of the map (it is lost there)")
         if self._regions is None:
             self._regions = connected_components(self.grid)
         if self._regions[goal[1], goal[0]] != self._regions[cell[1], cell[0]]:
@@ -261,6 +265,7 @@ class FleetSim:
         del self._ids[i]
         del self.robots[robot_id]
         self._moves.pop(robot_id, None)
+        self._map_lost.discard(robot_id)
         self.rescued = self.rescued - {robot_id}
         if self._next_rescue is not None:
             self._next_rescue = self._next_rescue - {robot_id}
@@ -278,6 +283,9 @@ class FleetSim:
         robot.steps_on_goal = 0
         robot.update_status()
         self._events.append({"event": "set_goal", "step": self.step, "robot_id": robot_id, "goal": cell_dict(goal)})
+        if robot_id in self._map_lost:  # lost for its goal alone (a cell off the map refuses any goal)
+            self._map_lost.discard(robot_id)
+            self.release(robot_id)
         return robot
 
     # --- stepping --------------------------------------------------------------------
@@ -298,15 +306,20 @@ class FleetSim:
         return [rid for rid in self._ids if self.robots[rid].since_step <= self.step]
 
     def waiting_for(self) -> list[str]:
-        """Expected robots whose move for ``step + 1`` has not arrived."""
-        return [rid for rid in self.expected() if rid not in self._moves] if self.missing_count() else []
+        """Expected robots whose move for ``step + 1`` has not arrived (a robot a new map strands is not
+        waited for: it cannot move, and its planner may not know where it is)."""
+        if not self.missing_count():
+            return []
+        return [rid for rid in self.expected() if rid not in self._moves and rid not in self._map_lost]
 
     def missing_count(self) -> int:
-        """How many expected robots have not sent their move for ``step + 1`` (constant time: the sim
+        """How many of :meth:`waiting_for` there are (constant time while no robot is map-lost: the sim
         asks after every move)."""
         if self._expected_count is None:
-            self._expected_count = len(self.expected())
+            self._expected_count = len(set(self.expected()) - self._map_lost)
         # Moves are accepted only from expected robots, so every accepted move is one of theirs.
+        if self._map_lost:
+            return self._expected_count - len(self._moves.keys() - self._map_lost)
         return self._expected_count - len(self._moves)
 
     def submit_move(self, robot_id: str, step: int, action: int, source: str = "primal",
@@ -375,6 +388,17 @@ class FleetSim:
         if ids:
             self.rescues.append(record)
         self._events.append({"event": "rescue", "fleet_step": self.step, **record})
+
+    def hand_back_rescue(self, reason: str = "timeout", silent_s: float = 0.0) -> list[str]:
+        """The sim's own hand-back of every robot under rescue, by the path of an empty claim (applied with the
+        next resolved step), when the rescue planner went silent for ``silent_s`` (it died or hangs); the
+        ``rescue`` event names the robots, the summary counts it in ``rescue_timeouts``.  Returns their ids."""
+        ids = [rid for rid in self._ids if rid in self.rescued]
+        if ids:
+            self.set_rescue([], self.step, reason)
+            self._events[-1].update(handed_back=ids, silent_s=round(float(silent_s), 3))
+            self.rescue_timeouts += 1
+        return ids
 
     def advance(self) -> dict:
         """Resolve step ``step + 1`` from the accepted moves (a missing move is STAY); returns its event record."""
@@ -449,6 +473,48 @@ class FleetSim:
                     allowed[i] = STAY
         return allowed
 
+    # --- the map --------------------------------------------------------------------------
+    def _off_map(self, cell: Cell) -> bool:
+        h, w = self.grid.shape
+        return not (0 <= cell[0] < w and 0 <= cell[1] < h) or bool(self.grid[cell[1], cell[0]])
+
+    def set_map(self, grid: np.ndarray, source: str = "") -> dict[str, str]:
+        """Replace the map mid-run (the sim node's ``fleet/load_map``); from the next resolved step on.
+
+        A robot whose cell the new map leaves out or blocks, or whose goal it
+        does, is held LOST where it is (never moved onto the new map, never
+        teleported): an obstacle that nobody enters and the step does not wait
+        for.  It is released when a later map makes its cell and goal free
+        again, or, for a goal alone, when it gets a new goal.  The others carry
+        on.  Returns the robots now lost and why; the ``map`` event records the
+        new map and them, and a ``hold``/``release`` event follows per robot.
+        """
+        grid = np.asarray(grid, dtype=bool)
+        if grid.shape == self.grid.shape and np.array_equal(grid, self.grid):
+            return {}
+        self.grid = grid
+        self._regions = None
+        self.world.set_grid(grid)
+        h, w = grid.shape
+        lost = {}
+        for rid in self._ids:
+            r = self.robots[rid]
+            for what, cell in (("cell", r.cell), ("goal", r.goal)):
+                if self._off_map(cell):
+                    inside = 0 <= cell[0] < w and 0 <= cell[1] < h
+                    lost[rid] = f"its {what} {cell} is {'an obstacle in' if inside else 'outside'} the new {w}x{h} map"
+                    break
+        self._events.append({"event": "map", "step": self.step, "source": str(source),
+                             "map": {"width": w, "height": h, "rows": grid_rows(grid)}, "lost": sorted(lost)})
+        for rid in sorted(self._map_lost - set(lost)):
+            self._map_lost.discard(rid)
+            self.release(rid)
+        for rid, reason in lost.items():
+            self.hold(rid, STATUS_LOST, reason)
+            self._map_lost.add(rid)
+        self._expected_count = None
+        return lost
+
     # --- physical robots ---------------------------------------------------------------
     def set_confirms_moves(self, robot_id: str, on: bool = True) -> None:
         """From the next step, ``robot_id``'s moves count only once :meth:`undo_move` was not called."""
@@ -465,8 +531,10 @@ class FleetSim:
                              "status": STATUS_NAMES[status], "cell": cell_dict(robot.cell), "reason": reason})
 
     def release(self, robot_id: str) -> None:
+        """Let a held robot move again; one a new map strands stays held (only :meth:`set_map` or
+        :meth:`set_goal` free it)."""
         robot = self._robot(robot_id)
-        if robot.held is None:
+        if robot.held is None or robot_id in self._map_lost:
             return
         robot.held = None
         robot.update_status()
@@ -570,6 +638,7 @@ class FleetSim:
             "missing_moves": sum(r["missing_moves"] for r in robots),
             "rejected_moves": self.rejected_moves,
             "rescues": list(self.rescues),
+            "rescue_timeouts": self.rescue_timeouts,
             "policy_step_share": self.policy_step_share(),
             "robots": robots,
         }

@@ -30,6 +30,12 @@ neither where the plan step started nor where it ends, a claimed robot left,
 or another robot stands in a target cell, means the plan drifted from the
 fleet: it is re-planned from that state.  When the plan's last step is
 reached every claimed robot is handed back (an empty claim).
+
+Silence.  The sim hands claimed robots back by itself when the rescuer says
+nothing for ``rescue_timeout_s`` (it died or hangs; the sim node's
+parameter, default :data:`DEFAULT_RESCUE_TIMEOUT_S`).  A rescuer that comes
+back and finds robots it had commanded no longer under rescue drops its plan
+and waits for the next stall.
 """
 
 from __future__ import annotations
@@ -49,6 +55,8 @@ from .plans import pad_paths
 DEFAULT_STALL_STEPS = 16
 DEFAULT_CAP_MARGIN = 32
 DEFAULT_TIME_LIMIT_S = 5.0
+# Above the time limit: a re-plan is silent for up to that long, and must not pass for a dead rescuer.
+DEFAULT_RESCUE_TIMEOUT_S = 2 * DEFAULT_TIME_LIMIT_S
 
 
 @dataclass(frozen=True)
@@ -96,6 +104,7 @@ class FleetRescuer:
         self.claimed: tuple[str, ...] = ()  # the robots of the current plan
         self.plan: list[list[Cell]] = []  # per claimed robot, padded; plan[i][0] its cell when planned
         self.t = 0  # the last plan configuration every claimed robot reached
+        self.applied = False  # a fleet state showed every claimed robot under rescue
         self._fleet_key = None
         self._best = 0
         self._last_progress = 0
@@ -146,11 +155,12 @@ class FleetRescuer:
         self.claimed = tuple(r.robot_id for r in movers)
         self.plan = pad_paths(res.paths)
         self.t = 0
+        self.applied = False
         length = len(self.plan[0]) - 1
         return Output(claim=Claim(step, self.claimed, reason, length, res.runtime_s))
 
     def _hand_back(self, step: int, robots: Sequence[RobotInfo], reason: str = "done") -> Output:
-        self.claimed, self.plan, self.t = (), [], 0
+        self.claimed, self.plan, self.t, self.applied = (), [], 0, False
         self._failed_at = step if reason == "failed" else None
         self._fleet_key = frozenset((r.robot_id, r.goal) for r in robots)
         self._best = sum(r.cell == r.goal for r in robots)
@@ -162,7 +172,11 @@ class FleetRescuer:
         if any(rid not in by_id for rid in self.claimed):
             return self._replan(step, robots)
         if any(by_id[rid].planner != RESCUE for rid in self.claimed):
+            if self.applied:  # the sim took them back (see Silence): the plan is void
+                self._hand_back(step, robots, "taken_back")
+                return Output(failed="the sim handed the robots back (rescue_timeout_s): plan dropped")
             return Output()  # the claim is not applied yet: the planners still command them
+        self.applied = True
         here = [by_id[rid].cell for rid in self.claimed]
         last = len(self.plan[0]) - 1
         while self.t < last and all(c == p[self.t + 1] for c, p in zip(here, self.plan)):

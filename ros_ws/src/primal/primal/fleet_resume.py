@@ -10,7 +10,10 @@ from __future__ import annotations
 import json
 import os
 
+import numpy as np
+
 from .errors import InputError
+from .eventlog import grid_from_rows
 from .fleet import RobotSpec, parse_cell, parse_kind
 
 
@@ -49,3 +52,26 @@ def fleet_at_end(path) -> tuple[int, list[RobotSpec]]:
         except (KeyError, TypeError, ValueError) as err:
             raise InputError(where, f"malformed event ({err!r})") from None
     return step, list(robots.values())
+
+
+def map_at_end(path) -> tuple[str, int, np.ndarray] | None:
+    """``(source, step, grid)`` of the last map a sim loaded mid-run (its ``map`` event), or None if it kept
+    its ``map_path`` map."""
+    path = os.fspath(path)
+    with open(path, encoding="utf-8") as f:
+        lines = f.read().splitlines()
+    last = None
+    for lineno, text in enumerate(lines, start=1):
+        if '"event":"map"' not in text:  # the sim writes compact JSON
+            continue
+        try:
+            e = json.loads(text)
+        except json.JSONDecodeError:
+            if lineno == len(lines):
+                break  # cut short when the sim died, as in fleet_at_end
+            raise InputError(f"{path}:{lineno}", "not JSON") from None
+        try:
+            last = (str(e["source"]), int(e["step"]), grid_from_rows(e["map"]["rows"], f"{path}:{lineno}: map"))
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"{path}:{lineno}", "malformed map event") from None
+    return last

@@ -166,6 +166,21 @@ class GridWorld:
         self.occupancy[:] = -1
         self.occupancy[self.positions[:, 1], self.positions[:, 0]] = np.arange(self.num_agents)
 
+    def set_grid(self, grid: np.ndarray) -> None:
+        """New obstacles under the agents (a map replaced at runtime).  Every agent keeps its cell, even one
+        the new grid blocks or leaves out: the grid is padded with obstacles to cover every agent, and no
+        agent can enter a blocked cell, so the caller only has to keep the stranded agents still."""
+        grid = np.asarray(grid, dtype=bool)
+        h, w = grid.shape
+        if self.num_agents:
+            w = max(w, int(self.positions[:, 0].max()) + 1)
+            h = max(h, int(self.positions[:, 1].max()) + 1)
+        padded = np.ones((h, w), dtype=bool)
+        padded[: grid.shape[0], : grid.shape[1]] = grid
+        self.grid = padded
+        self.occupancy = np.full((h, w), -1, dtype=np.int64)
+        self.occupancy[self.positions[:, 1], self.positions[:, 0]] = np.arange(self.num_agents)
+
     def set_positions(self, positions: Sequence[Cell]) -> None:
         """Place every agent (used to replay an expert plan); cells must be distinct and free."""
         new = np.array(positions, dtype=np.int64).reshape(-1, 2)

@@ -11,7 +11,7 @@ namespace, and remaps apply:
 - ``<robot_id>/command`` (GridMove, sim -> bridge), ``<robot_id>/report`` (RobotState, bridge -> sim):
   physical robots, same QoS.
 - ``fleet/rescue`` (primal_msgs/FleetRescue, rescue planner -> sim): reliable, volatile, depth 10.
-- services ``fleet/add_robot``, ``fleet/remove_robot``, ``fleet/set_goal``.
+- services ``fleet/add_robot``, ``fleet/remove_robot``, ``fleet/set_goal``, ``fleet/load_map``.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ RESCUE_TOPIC = "fleet/rescue"
 ADD_ROBOT_SERVICE = "fleet/add_robot"
 REMOVE_ROBOT_SERVICE = "fleet/remove_robot"
 SET_GOAL_SERVICE = "fleet/set_goal"
+LOAD_MAP_SERVICE = "fleet/load_map"
 FRAME_ID = "map"
 
 MAP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -133,7 +134,11 @@ def run_node(make_node, name: str, args=None) -> int:
         executor.add_node(node)
         finished = getattr(node, "finished", None)
         if finished is not None:
-            executor.spin_until_future_complete(finished)
+            # Not spin_until_future_complete: this rclpy adds a done callback to the future on every spin
+            # (ros2/rclpy#1371), a leak of ~250 B per callback run: 70 KB a step in a 256-robot sim.
+            finished.add_done_callback(lambda _: executor.wake())
+            while not finished.done():
+                executor.spin_once()
         else:
             executor.spin()
     except (InputError, ParameterException, NameValidationException) as e:

@@ -21,4 +21,5 @@
     physical_robots: ""       # comma-separated ids of spawned robots that are physical; step 1 waits for their agv_bridge
     physical_timeout_s: 10.0  # longest wait for a physical robot to arrive; then it is put back and held STALLED
     physical_stale_s: 3.0     # a bridged robot with no report for this long is held STALE
+    rescue_timeout_s: 10.0    # robots under rescue go back to their planners after this long without a claim or move from the rescue planner; 0: never
     resume_from: ""           # event log of an earlier run: a restarted sim carries on from its last step

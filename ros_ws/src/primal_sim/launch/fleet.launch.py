@@ -32,6 +32,8 @@ ARGUMENTS = {
     "physical": ("0", "the first K robots are physical: an emulated_agv and an agv_bridge each"),
     "rescue": ("false", "run the rescue planner: LaCAM finishes the scene when the policy stalls"),
     "stall_steps": ("16", "with rescue: steps without a new robot on goal that count as a stall"),
+    "rescue_timeout": ("10.0", "robots under rescue go back to their planners when the rescue planner says "
+                       "nothing for this long, seconds (0: never)"),
 }
 
 
@@ -44,7 +46,8 @@ def _nodes(context):
         max_steps=int(arg["max_steps"]), seed=int(arg["seed"]), model_path=arg["model"],
         decision_mode=arg["decision_mode"], summary_path=arg["summary"], event_log_path=arg["event_log"],
         step_timeout_s=float(arg["step_timeout"]), physical=int(arg["physical"]),
-        rescue=arg["rescue"].lower() in ("true", "1"), stall_steps=int(arg["stall_steps"]))
+        rescue=arg["rescue"].lower() in ("true", "1"), stall_steps=int(arg["stall_steps"]),
+        rescue_timeout_s=float(arg["rescue_timeout"]))
     sim = Node(package="primal_sim", executable="sim_node", name="sim_node",
                parameters=[nodes.pop("sim_node")], output="screen")
     planners = [

@@ -2,8 +2,9 @@
 
 Starts ``sim_node`` and one ``planner_node`` process per robot (as on real
 robots), or one batched ``fleet_planner_node`` with ``--fleet-planner``, and with
-``--rescue`` the ``rescue_planner`` (LaCAM takes over when the policy stalls);
-waits for the sim to end its episode, then stops the planners.  With
+``--rescue`` the ``rescue_planner`` (LaCAM takes over when the policy stalls;
+should it die, the scene goes on: the sim hands its robots back after
+``--rescue-timeout``); waits for the sim to end its episode, then stops the planners.  With
 ``--physical K`` the scenario's first K robots are physical: each gets an
 ``emulated_agv`` (the stand-in robot) and an ``agv_bridge``.  ``--join``
 adds robots through ``fleet/add_robot`` at a given step, each with its own
@@ -31,7 +32,7 @@ import time
 
 from primal.errors import InputError
 from primal.fleet import robots_from_scen
-from primal.fleet_rescue import DEFAULT_STALL_STEPS
+from primal.fleet_rescue import DEFAULT_RESCUE_TIMEOUT_S, DEFAULT_STALL_STEPS
 from primal.occupancy import load_map
 
 RESCUE_NODE = "rescue_planner"
@@ -44,7 +45,8 @@ def node_parameters(map_path: str, scen_path: str, agents: int = 0, *, fleet_pla
                     max_steps: int = 256, seed: int = 0, model_path: str = "", decision_mode: str = "",
                     summary_path: str = "", event_log_path: str = "", step_timeout_s: float = 1.0,
                     wait_for_planners_s: float = 60.0, rescue: bool = False,
-                    stall_steps: int = DEFAULT_STALL_STEPS, physical: int = 0, agv_speed: float = 2.0,
+                    stall_steps: int = DEFAULT_STALL_STEPS, rescue_timeout_s: float = DEFAULT_RESCUE_TIMEOUT_S,
+                    step_period_s: float = 0.0, physical: int = 0, agv_speed: float = 2.0,
                     agv_latency_s: float = 0.1) -> dict[str, dict]:
     """``{node name: parameters}`` of every node of a scene; the scene is checked first (InputError).
 
@@ -63,6 +65,7 @@ def node_parameters(map_path: str, scen_path: str, agents: int = 0, *, fleet_pla
         "map_path": os.path.abspath(map_path), "scen_path": os.path.abspath(scen_path), "agents": len(ids),
         "seed": seed, "max_steps": max_steps, "summary_path": summary_path, "event_log_path": event_log_path,
         "step_timeout_s": float(step_timeout_s), "wait_for_planners_s": float(wait_for_planners_s),
+        "step_period_s": float(step_period_s), "rescue_timeout_s": float(rescue_timeout_s),
     }}
     if physical:
         nodes["sim_node"]["physical_robots"] = ",".join(ids[:physical])
@@ -127,12 +130,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--decision-mode", choices=("greedy", "sample"), default="",
                    help="default: the model's own, else greedy")
     p.add_argument("--step-timeout", type=float, default=1.0, metavar="S", help="longest wait for a step's moves")
+    p.add_argument("--step-period", type=float, default=0.0, metavar="S",
+                   help="shortest time between two steps (a watchable pace; default 0)")
     p.add_argument("--wait-for-planners", type=float, default=60.0, metavar="S",
                    help="longest wait for every planner's first move")
     p.add_argument("--rescue", action="store_true",
                    help="run the rescue planner: LaCAM finishes the scene when the policy stalls")
     p.add_argument("--stall-steps", type=int, default=DEFAULT_STALL_STEPS, metavar="N",
                    help=f"with --rescue: steps without a new robot on goal that count as a stall (default {DEFAULT_STALL_STEPS})")
+    p.add_argument("--rescue-timeout", type=float, default=DEFAULT_RESCUE_TIMEOUT_S, metavar="S",
+                   help="robots under rescue go back to their planners when the rescue planner says nothing "
+                        f"for this long (default {DEFAULT_RESCUE_TIMEOUT_S:g}; 0: never)")
     p.add_argument("--event-log", default="", metavar="OUT.jsonl", help="the sim's per-step event log")
     return p
 
@@ -206,7 +214,8 @@ def main(argv=None) -> int:
                 decision_mode=args.decision_mode, summary_path=summary_path,
                 event_log_path=os.path.abspath(args.event_log) if args.event_log else "",
                 step_timeout_s=args.step_timeout, wait_for_planners_s=args.wait_for_planners, rescue=args.rescue,
-                stall_steps=args.stall_steps, physical=args.physical, agv_speed=args.agv_speed)
+                stall_steps=args.stall_steps, rescue_timeout_s=args.rescue_timeout, step_period_s=args.step_period,
+                physical=args.physical, agv_speed=args.agv_speed)
             joins = sorted(parse_join(j) for j in args.join)
             exes = {name: _executable(*node_executable(name)) for name in nodes}
             join_exe = _executable("primal_planner", "planner_node")
@@ -253,6 +262,10 @@ def main(argv=None) -> int:
                 say("interrupted: stopping the scene")
                 _stop(procs, first_wait_s=1.0)
                 return 130
+            if RESCUE_NODE in planners and planners[RESCUE_NODE].poll() is not None:
+                # The sim does without it: its robots go back to their planners after rescue_timeout_s.
+                say(f"warning: {RESCUE_NODE} exited with status {planners.pop(RESCUE_NODE).returncode}; "
+                    "the scene goes on without it")
             dead = [name for name, p in planners.items() if p.poll() is not None]
             if dead:
                 say(f"error: {dead[0]} exited with status {planners[dead[0]].returncode}; stopping the scene")

@@ -1,7 +1,8 @@
 """``fleet_viz``: the fleet in Rerun, a ROS adapter over :class:`primal_sim.rerun_log.FleetRecorder`.
 
 Subscribes to ``map`` (reliable, transient local), ``fleet/state``, ``fleet/rescue``
-(a text line per rescue planner claim or hand-back, at ``/fleet/rescue``) and every
+(a text line per rescue planner claim or hand-back, at ``/fleet/rescue``, and one
+when the sim takes robots back from a silent rescue planner) and every
 robot's ``<robot_id>/move`` (robots' topics are subscribed to as they appear in
 the fleet state) and logs them on the ``step`` timeline and, from the header
 stamps, ``ros_time``.  Sinks: an .rrd file, a spawned native viewer, a hosted
@@ -28,6 +29,7 @@ from nav_msgs.msg import OccupancyGrid
 from primal_msgs.msg import FleetRescue, FleetState, GridMove
 
 from primal.errors import InputError
+from primal.fleet import RESCUE
 from primal_planner.interface import (
     MAP_QOS, MAP_TOPIC, MOVE_QOS, RESCUE_TOPIC, STATE_QOS, STATE_TOPIC, map_msg_to_grid, move_topic, run_node,
 )
@@ -77,6 +79,8 @@ class FleetVizNode(Node):
         self._move_subs: dict[str, object] = {}
         self._moves: dict[int, dict[str, int]] = {}  # step -> robot id -> action
         self._pending_states: deque[FleetState] = deque(maxlen=STATES_KEPT)
+        self._claim_open = False  # the last fleet/rescue message claimed robots
+        self._was_rescued = False  # the last state showed robots under rescue
         self.create_subscription(OccupancyGrid, MAP_TOPIC, self.on_map, MAP_QOS)
         self.create_subscription(FleetState, STATE_TOPIC, self.on_state, STATE_QOS)
         self.create_subscription(FleetRescue, RESCUE_TOPIC, self.on_rescue, STATE_QOS)
@@ -117,12 +121,20 @@ class FleetVizNode(Node):
         step = int(msg.step)
         if self.recorder.log_state(step, snapshots(msg), self._stamp(msg.header)):
             self.get_logger().debug(f"logged step {step}: {len(msg.robots)} robots")
+        # The sim takes robots back from a silent rescue planner (its rescue_timeout_s) by itself: no
+        # fleet/rescue message says so, the state does.  It decided on the state before.
+        rescued = any(r.planner == RESCUE for r in msg.robots)
+        if self._claim_open and self._was_rescued and not rescued:
+            self._claim_open = False
+            self.recorder.log_rescue(step - 1, [], "timeout: the sim took them back", stamp=self._stamp(msg.header))
+        self._was_rescued = rescued
         # Moves for the next step that came before this state can be drawn now.
         if step + 1 in self._moves:
             self.recorder.log_moves(step + 1, self._moves[step + 1])
 
     def on_rescue(self, msg: FleetRescue) -> None:
         # A text line on the timeline: when, for whom, and how long the plan is.
+        self._claim_open = bool(msg.robot_ids)
         self.recorder.log_rescue(int(msg.step), list(msg.robot_ids), msg.reason, int(msg.planned_steps),
                                  float(msg.runtime_s), self._stamp(msg.header))
 

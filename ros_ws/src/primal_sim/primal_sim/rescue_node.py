@@ -11,7 +11,8 @@ re-planning when the fleet drifts from the plan; at the plan's end it hands
 them back.  It sends nothing while the fleet makes progress.  Physical, lost
 and stale robots are obstacles to the plan, never commanded.  A separate node
 rather than part of the sim: the sim stays the only authority (it still
-checks and executes every move) and a scene runs with or without it.
+checks and executes every move) and a scene runs with or without it: should it
+die or hang mid-plan, the sim hands its robots back after ``rescue_timeout_s``.
 
     ros2 run primal_sim rescue_planner --ros-args -p stall_steps:=16 -p max_steps:=256
 """

@@ -1,10 +1,13 @@
 """``sim_node``: the fleet authority on a grid map, a ROS adapter over :class:`primal.fleet.FleetSim`.
 
-Publishes ``map`` once (transient local) and ``fleet/state`` after every
-executed step (step 0: the starting cells); takes each robot's moves on
+Publishes ``map`` (transient local: at start and after each ``fleet/load_map``)
+and ``fleet/state`` after every executed step (step 0: the starting cells); takes each robot's moves on
 ``<robot_id>/move``; serves ``fleet/add_robot``, ``fleet/remove_robot`` and
-``fleet/set_goal``; takes the rescue planner's claims on ``fleet/rescue``
-(:meth:`primal.fleet.FleetSim.set_rescue`).  After state k it waits for every robot's move for step
+``fleet/set_goal``, and ``fleet/load_map`` (a new map mid-run: :meth:`SimNode.on_load_map`); takes the
+rescue planner's claims on ``fleet/rescue``
+(:meth:`primal.fleet.FleetSim.set_rescue`); robots under rescue whose
+planner says nothing (no claim, no move) for ``rescue_timeout_s`` go back
+to their own planners.  After state k it waits for every robot's move for step
 k + 1 until ``step_timeout_s`` (a missing move is STAY), resolves the step
 and publishes state k + 1.  Before step 1 it repeats state 0 until every
 robot has answered or ``wait_for_planners_s`` passed, so planners that start
@@ -24,7 +27,8 @@ holds its robot as an obstacle until it reports the robot fine on its cell.
 A sim restarted with ``resume_from`` (an earlier run's event log; it may be
 its own ``event_log_path``, then appended to) carries on from the last step
 that log holds, after one step in which no robot moves: the planners see
-the step count go on and resume.
+the step count go on and resume.  It resumes on the last map the log loaded
+(``fleet/load_map``), if any, with the robots that map strands lost again.
 
     ros2 run primal_sim sim_node --ros-args -p map_path:=maps/a.map -p scen_path:=maps/a.scen -p agents:=8
 """
@@ -37,6 +41,7 @@ import os
 import sys
 import time
 
+import numpy as np
 import rclpy.logging
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -44,17 +49,19 @@ from rclpy.task import Future
 
 from nav_msgs.msg import OccupancyGrid
 from primal_msgs.msg import FleetRescue, FleetState, GridCell, GridMove, RobotState
-from primal_msgs.srv import AddRobot, RemoveRobot, SetGoal
+from primal_msgs.srv import AddRobot, LoadMap, RemoveRobot, SetGoal
 
 from primal.errors import InputError
 from primal.fleet import FleetSim, read_fleet_yaml, robots_from_scen
 from primal.occupancy import load_map
 from primal_planner.interface import (
-    ADD_ROBOT_SERVICE, FRAME_ID, MAP_QOS, MAP_TOPIC, MOVE_QOS, MOVE_SUB_EVENTS, REMOVE_ROBOT_SERVICE, SET_GOAL_SERVICE,
-    RESCUE_TOPIC, STATE_QOS, STATE_TOPIC, command_topic, grid_to_map_msg, move_topic, report_topic, run_node,
+    ADD_ROBOT_SERVICE, FRAME_ID, LOAD_MAP_SERVICE, MAP_QOS, MAP_TOPIC, MOVE_QOS, MOVE_SUB_EVENTS, REMOVE_ROBOT_SERVICE,
+    RESCUE_TOPIC, SET_GOAL_SERVICE, STATE_QOS, STATE_TOPIC, command_topic, grid_to_map_msg, move_topic, report_topic,
+    run_node,
 )
-from primal.fleet import KIND_PHYSICAL, STATUS_LOST, STATUS_STALE, STATUS_STALLED
-from primal.fleet_resume import fleet_at_end
+from primal.fleet import KIND_PHYSICAL, RESCUE, STATUS_LOST, STATUS_STALE, STATUS_STALLED
+from primal.fleet_resume import fleet_at_end, map_at_end
+from primal.fleet_rescue import DEFAULT_RESCUE_TIMEOUT_S
 
 # How often state 0 is repeated while waiting for the planners.
 STATE0_REPEAT_S = 0.5
@@ -86,6 +93,8 @@ PARAMETERS = {
     "physical_robots": ("", "comma-separated ids of spawned robots that are physical; step 1 waits for their bridges"),
     "physical_timeout_s": (10.0, "longest wait for a physical robot to arrive; then it is held STALLED where it was"),
     "physical_stale_s": (3.0, "a bridged robot with no report for this long is held STALE"),
+    "rescue_timeout_s": (DEFAULT_RESCUE_TIMEOUT_S, "robots under rescue go back to their planners when the rescue "
+                         "planner says nothing for this long (it died or hangs); 0: never"),
 }
 
 
@@ -121,10 +130,14 @@ class SimNode(Node):
             specs += [(s, p["scen_path"]) for s in scen]
         if p["fleet_path"]:
             specs += [(s, p["fleet_path"]) for s in read_fleet_yaml(p["fleet_path"])]
+        loaded = None  # (source, step, grid) of a map the resumed run had loaded mid-run
         if p["resume_from"]:
             # A restarted sim: the fleet as the last executed step left it, in place of scen/fleet files.
             step, resumed = fleet_at_end(p["resume_from"])
             specs = [(s, p["resume_from"]) for s in resumed]
+            loaded = map_at_end(p["resume_from"])
+            if loaded is not None:
+                grid_map = self._resume_on_loaded_map(loaded, resumed)
             self.sim.step = step
         self._move_subs: dict[str, object] = {}
         self._physical_ids = [r for r in p["physical_robots"].replace(" ", "").split(",") if r]
@@ -157,18 +170,22 @@ class SimNode(Node):
         self._timeouts = 0
         self._published_at = 0.0
         self._step_unpublished = False  # resolved, waiting for physical robots to arrive
+        self._rescue_heard_at = 0.0  # the rescue planner's last accepted claim or move
         self.map_pub = self.create_publisher(OccupancyGrid, MAP_TOPIC, MAP_QOS)
         self.state_pub = self.create_publisher(FleetState, STATE_TOPIC, STATE_QOS)
         self.create_service(AddRobot, ADD_ROBOT_SERVICE, self.on_add_robot)
         self.create_subscription(FleetRescue, RESCUE_TOPIC, self.on_rescue, STATE_QOS)
         self.create_service(RemoveRobot, REMOVE_ROBOT_SERVICE, self.on_remove_robot)
         self.create_service(SetGoal, SET_GOAL_SERVICE, self.on_set_goal)
+        self.create_service(LoadMap, LOAD_MAP_SERVICE, self.on_load_map)
         self.map_pub.publish(grid_to_map_msg(grid_map.grid, grid_map.resolution, grid_map.origin,
                                              self.get_clock().now().to_msg()))
         h, w = grid_map.grid.shape
         self.get_logger().info(f"map {p['map_path']} ({w}x{h}), {len(specs)} robots, seed {p['seed']}")
 
         self.sim.start()
+        if loaded is not None:
+            self.sim.set_map(grid_map.grid, loaded[0])
         if p["resume_from"]:
             # The planners decided the logged step already (and would not again): one step in which nobody
             # moves, then they carry on from its state.
@@ -178,17 +195,31 @@ class SimNode(Node):
         self._deadline = now + p["wait_for_planners_s"]
         self._not_before = now + p["step_period_s"]
         self._last_state0 = now
+        self._flush_events()  # before the state: see _end_step
         self._publish_state()
-        self._flush_events()
         if not self._check_done():
             self.create_timer(TICK_S, self._tick)
+
+    def _resume_on_loaded_map(self, loaded, robots):
+        """A run that had loaded another map (``fleet/load_map``) resumes on that map: the robots go on an
+        open grid first (a map-lost robot's cell may be off the map), and the map is set once the fleet
+        started, which holds them lost again."""
+        source, at_step, grid = loaded
+        grid_map = load_map(source, self.params["resolution"])  # for its resolution and origin
+        if grid_map.grid.shape != grid.shape or not (grid_map.grid == grid).all():
+            raise InputError(self.params["resume_from"],
+                             f"the map loaded at step {at_step}, {source}, has changed since")
+        cells = [c for r in robots for c in (r.cell, r.goal)]
+        h, w = max([grid.shape[0]] + [c[1] + 1 for c in cells]), max([grid.shape[1]] + [c[0] + 1 for c in cells])
+        self.sim = FleetSim(np.zeros((h, w), dtype=bool), seed=self.params["seed"])
+        return grid_map
 
     @staticmethod
     def _check_parameters(p: dict) -> None:
         if not p["map_path"]:
             raise InputError("map_path", "parameter is required (-p map_path:=<file.map or map.yaml>)")
         for name in ("step_timeout_s", "step_period_s", "wait_for_planners_s", "resolution", "physical_timeout_s",
-                     "physical_stale_s"):
+                     "physical_stale_s", "rescue_timeout_s"):
             v = p[name]
             if not isinstance(v, float) or not math.isfinite(v) or v < 0 or (name == "resolution" and v == 0):
                 raise InputError(name, f"must be a {'positive' if name == 'resolution' else 'non-negative'} number, got {v!r}")
@@ -287,6 +318,7 @@ class SimNode(Node):
         except InputError as e:
             self.get_logger().warning(f"ignored a rescue claim: {e}")
             return
+        self._rescue_heard_at = time.monotonic()
         ids = list(msg.robot_ids)
         self.get_logger().info(f"rescue ({msg.reason}, decided on state {msg.step}): "
                                + (f"{len(ids)} robots from step {self.sim.step + 1}" if ids else "robots handed back"))
@@ -303,6 +335,8 @@ class SimNode(Node):
             else:
                 self._rejected_more += 1
             return
+        if msg.source == RESCUE:
+            self._rescue_heard_at = time.monotonic()
         if not self.sim.missing_count():
             if self.sim.step >= 1:
                 self._latencies.append(time.perf_counter() - self._published_at)
@@ -329,7 +363,10 @@ class SimNode(Node):
             self._end_step()
             return
         missing = self.sim.missing_count() or (self.sim.step == self._first_step and self._bridges_missing())
-        if now < self._not_before or (missing and now < self._deadline):
+        silent = self._rescue_silent(now)
+        # A silent rescue planner's robots send nothing: waiting for them alone until the deadline gains nothing.
+        hurry = silent and set(self.sim.waiting_for()) <= self.sim.rescued
+        if now < self._not_before or (missing and now < self._deadline and not hurry):
             if self.sim.step == self._first_step and missing and now - self._last_state0 >= STATE0_REPEAT_S:
                 self._last_state0 = now
                 self._publish_state()
@@ -340,6 +377,11 @@ class SimNode(Node):
             names = ", ".join(waiting[:REPORTED_PER_TICK]) + (f" and {len(waiting) - REPORTED_PER_TICK} more"
                                                                if len(waiting) > REPORTED_PER_TICK else "")
             self.get_logger().warning(f"step {self.sim.step + 1}: no move from {names}; they stay")
+        if silent:
+            silent_s = now - self._rescue_heard_at
+            ids = self.sim.hand_back_rescue("timeout", silent_s)
+            self.get_logger().warning(f"step {self.sim.step + 1}: the rescue planner said nothing for "
+                                      f"{silent_s:.1f} s: {len(ids)} robots back to their planners from step {self.sim.step + 2}")
         for rid, robot in self.sim.robots.items():
             if robot.kind == KIND_PHYSICAL and rid not in self._report_at:
                 self.sim.hold(rid, STATUS_STALE, "its bridge has not reported")
@@ -351,10 +393,18 @@ class SimNode(Node):
                 return
         self._end_step()
 
+    def _rescue_silent(self, now: float) -> bool:
+        """Robots are under rescue and their planner said nothing for rescue_timeout_s."""
+        timeout = self.params["rescue_timeout_s"]
+        return bool(timeout and self.sim.rescued and now - self._rescue_heard_at > timeout)
+
     def _end_step(self) -> None:
         self._step_unpublished = False
-        self._publish_state()
+        # The log first: a sim killed between the two resumes after the step its planners saw.  Killed after
+        # publishing but before logging, it would resume by publishing that step's number again, for a
+        # state the planners already decided (they stay silent, and the step waits out its timeout).
         self._flush_events()
+        self._publish_state()
         now = time.monotonic()
         self._deadline = now + self.params["step_timeout_s"]
         self._not_before = now + self.params["step_period_s"]
@@ -451,6 +501,31 @@ class SimNode(Node):
     def on_set_goal(self, request: SetGoal.Request, response: SetGoal.Response):
         return self._answer(response, lambda: self.sim.set_goal(request.robot_id, _cell(request.goal)),
                             lambda: f"{request.robot_id}'s goal is now {_cell(request.goal)}")
+
+    def on_load_map(self, request: LoadMap.Request, response: LoadMap.Response):
+        """Replace the map mid-run: load ``map_url`` (as ``map_path``), republish ``map``, and hold the robots
+        it strands LOST where they are (:meth:`primal.fleet.FleetSim.set_map`).
+
+        Why a service on the sim, not a ``map`` subscription: the sim is this
+        system's map server, the one publisher of ``map`` (transient local), and
+        the authority on where robots may be.  Nav2's map_server changes its map
+        the same way (its ``load_map`` service, then it republishes ``map``);
+        a second publisher on ``map`` would leave a late joiner with two
+        latched maps in no defined order, and the sim with no say over which
+        map its planners use.
+        """
+        def load():
+            grid_map = load_map(request.map_url, self.params["resolution"])
+            lost = self.sim.set_map(grid_map.grid, request.map_url)
+            self.map_pub.publish(grid_to_map_msg(grid_map.grid, grid_map.resolution, grid_map.origin,
+                                                 self.get_clock().now().to_msg()))
+            for rid, reason in lost.items():
+                self.get_logger().warning(f"{rid} is lost: {reason}; held where it is")
+        h, w = self.sim.grid.shape
+        return self._answer(response, load, lambda: (
+            f"map {request.map_url} ({self.sim.grid.shape[1]}x{self.sim.grid.shape[0]}, was {w}x{h}) "
+            f"from step {self.sim.step + 1}; robots lost: "
+            + (", ".join(r for r in self.sim.robot_ids if self.sim.robots[r].held == STATUS_LOST) or "none")))
 
 
 def main(args=None) -> int:
