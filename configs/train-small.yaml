@@ -3,6 +3,9 @@
 # a larger learning rate, an imitation-only warm-up with many small updates,
 # rest-on-goal labels trimmed, and DAgger-style demonstrations. Deviations
 # from the paper are listed in models/MODEL_CARD.md with their measured effect.
+# Run small-v3 (He-initialised convolutions, learning rate 5e-4): small-v2,
+# trained at 1e-3 from torch's default initialisation, went blind to its view
+# (health.csv); its config is kept in models/training/small-v2/config.yaml.
 seed: 0
 net: {conv1: 32, conv2: 64, goal_features: 12, hidden: 128, lstm: 128, fov: 10, distance_scale: 20.0}
 distance_cap: 75.0
@@ -21,7 +24,7 @@ expert_time_limit: 2.0
 episode_length: 256
 update_every: 128
 gamma: 0.95
-learning_rate: 1.0e-3
+learning_rate: 5.0e-4
 lr_decay: 7.5e-5
 grad_clip: 10.0
 rounds: 20000

@@ -153,3 +153,52 @@ def ObservationBuilderFor(grid):
     from primal.observation import ObservationBuilder
 
     return ObservationBuilder(grid, distance_cap=75.0)
+
+
+@pytest.mark.parametrize("config", [None, SMALL, NetConfig(conv1=8, conv2=16, hidden=32, lstm=16, fov=11), NetConfig()],
+                         ids=["shipped", "small", "fov11", "paper"])
+def test_blocked_convolutions_decide_as_the_plain_path(config):
+    """The oneDNN blocked path (the default for batches of 2+) against the plain one, over steps with LSTM state."""
+    from primal.policy.rollout import BLOCKED_MIN_BATCH
+    from primal.world import GridWorld
+
+    if config is None:
+        net, meta = load_model()
+    else:
+        torch.manual_seed(5)
+        net, meta = PrimalNet(config), {"observation": {"distance_cap": 75.0}}
+        with torch.no_grad():  # a fresh net's policy is near uniform: sharpen it so that small feature errors show
+            net.policy.weight.mul_(50.0)
+    inst = random_instance(np.random.default_rng(6), 20, 0.2, 16 if config == NetConfig() else 48)
+    keys = [f"r{i}" for i in range(len(inst.starts))]
+    plain = PolicyRunner(net, meta, mode="sample", seed=3, blocked=False)
+    blocked = PolicyRunner(net, meta, mode="sample", seed=3)
+    assert blocked.blocked and len(keys) >= BLOCKED_MIN_BATCH
+    world = GridWorld(inst.grid, inst.starts, inst.goals, rng=np.random.default_rng(0))
+    builder = plain.observation_builder(inst.grid)
+    moved = 0
+    for step in range(4):
+        maps, vecs = builder.build(world.positions, world.goals)
+        acts, probs = plain.decide(keys, maps, vecs, step=step)
+        fast_acts, fast_probs = blocked.decide(keys, maps, vecs, step=step)
+        np.testing.assert_allclose(fast_probs, probs, rtol=0, atol=1e-5)
+        assert fast_acts.tolist() == acts.tolist()
+        moved += int((acts != 0).sum())
+        assert probs.max() > 0.3  # not uniform (0.2)
+        world.step(acts)
+    assert moved > 0  # the observations change from step to step
+
+
+def test_blocked_path_reads_the_current_weights_and_refuses_autograd():
+    from primal.policy.network import BLOCKED_CHUNK
+
+    torch.manual_seed(7)
+    net = PrimalNet(SMALL)
+    maps = (torch.rand(2 * BLOCKED_CHUNK + 5, 4, 10, 10) < 0.2).float()  # in parts, the last one short
+    with torch.no_grad():
+        before = net.conv_blocked(maps)
+        net.conv[0].bias += 1.0  # in place, as an optimiser step: the trainer's runner shares its net
+        torch.testing.assert_close(net.conv_blocked(maps), net.conv(maps), rtol=0, atol=1e-6)
+        assert not torch.allclose(before, net.conv(maps))
+    with pytest.raises(RuntimeError, match="inference only"):
+        net.conv_blocked(maps)

@@ -72,11 +72,30 @@ def test_train_resume_and_curves(tmp_path):
     assert {e["mode"] for e in evals} == {"greedy", "sample", "sample+valid"}
     net, meta = load_model(run / "model.safetensors")
     assert net.config.hidden == 16 and meta["training"]["round"] == 4
+    health = list(csv.DictReader(open(run / "health.csv")))
+    assert [int(h["round"]) for h in health] == [2, 4]
+    assert all(len(h["conv_alive"].split()) == 7 and 0 < float(h["conv_alive_min"]) <= 1 for h in health)
     # A changed config must not silently continue the old run.
     cfg["learning_rate"] = 5e-4
     (tmp_path / "c2.yaml").write_text(yaml.safe_dump(cfg))
     r = run_train(tmp_path / "c2.yaml", run)
     assert r.returncode != 0 and "differs from the config" in r.stderr
+
+
+def test_conv_activity_finds_a_dead_layer():
+    import torch
+
+    from primal.policy.network import NetConfig, PrimalNet
+
+    torch.manual_seed(0)
+    net = PrimalNet(NetConfig(conv1=8, conv2=8, goal_features=4, hidden=16, lstm=8))
+    rng = np.random.default_rng(0)
+    maps = torch.from_numpy((rng.random((32, 4, 10, 10)) < 0.3).astype(np.float32))
+    assert min(net.conv_activity(maps)) > 0.5  # He initialisation: (nearly) every unit fires somewhere
+    with torch.no_grad():
+        net.conv[9].bias.fill_(-100.0)  # the second convolution of stage 2 never fires: blind from there on
+    alive = net.conv_activity(maps)
+    assert alive[4] == 0.0 and alive[:4] == net.conv_activity(maps)[:4] and min(alive[:4]) > 0.5
 
 
 def test_bad_config_is_one_line(tmp_path):

@@ -99,14 +99,14 @@ class FleetDecider:
         ids, cells, goals = [], [], []
         seen: set[str] = set()
         for r in robots:
-            where = f"robot {r.robot_id!r}"
             if r.robot_id in seen:
-                warnings.append(f"{where}: listed twice in the fleet state; the second entry left out")
+                warnings.append(f"robot {r.robot_id!r}: listed twice in the fleet state; the second entry left out")
                 continue
-            bad = [f"{name} {c} is outside the {w}x{h} map" for name, c in (("cell", r.cell), ("goal", r.goal))
-                   if not (0 <= c[0] < w and 0 <= c[1] < h)]
-            if bad:
-                warnings.append(f"{where}: {'; '.join(bad)}; left out")
+            (cx, cy), (gx, gy) = r.cell, r.goal
+            if not (0 <= cx < w and 0 <= cy < h and 0 <= gx < w and 0 <= gy < h):
+                bad = [f"{name} {c} is outside the {w}x{h} map" for name, c in (("cell", r.cell), ("goal", r.goal))
+                       if not (0 <= c[0] < w and 0 <= c[1] < h)]
+                warnings.append(f"robot {r.robot_id!r}: {'; '.join(bad)}; left out")
                 continue
             seen.add(r.robot_id)
             ids.append(r.robot_id)
@@ -133,7 +133,7 @@ class FleetDecider:
             valid = valid_action_masks(self.grid, positions, previous, agents=mine)
         self._last_cell = dict(zip(ids, cells))
         actions, probs = self.runner.decide(keys, maps, vectors, step=step, valid=valid)
-        return [Decision(rid, step + 1, int(a), p) for rid, a, p in zip(keys, actions, probs)], warnings
+        return [Decision(rid, step + 1, a, p) for rid, a, p in zip(keys, actions.tolist(), probs)], warnings
 
 
 def run_fleet(decider: FleetDecider, sim, max_steps: int, stop_when_solved: bool = True) -> dict:

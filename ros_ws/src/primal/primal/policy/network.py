@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, fields
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from ..errors import InputError
 from ..grid import NUM_ACTIONS
@@ -47,6 +48,10 @@ class NetConfig:
 
 
 PAPER = NetConfig()
+# PrimalNet.conv_blocked runs larger batches in parts of this many observations: the
+# activations of a part stay in cache from layer to layer (batch 1024 in one part:
+# ~12% more CPU time than in parts of 256; parts of 128 or 512 fall in between).
+BLOCKED_CHUNK = 256
 
 
 class PrimalNet(nn.Module):
@@ -73,6 +78,14 @@ class PrimalNet(nn.Module):
             nn.Flatten(),
             nn.ReLU(),
         )
+        # He initialisation: with torch's default the 4x10x10 views (sparse 0/1 channels) leave the
+        # convolutions' features ~15x smaller than with it (std 0.02 vs 0.3), a third of the second
+        # stage never fires, and training learns from the goal vector alone while the rest of the
+        # stack dies (round 2450 of the first runs: blind; see models/MODEL_CARD.md).
+        for layer in self.conv:
+            if isinstance(layer, nn.Conv2d):
+                nn.init.kaiming_normal_(layer.weight, nonlinearity="relu")
+                nn.init.zeros_(layer.bias)
         self.goal = nn.Sequential(nn.Linear(3, c.goal_features), nn.ReLU())
         self.fc1 = nn.Linear(c.hidden, c.hidden)
         self.fc2 = nn.Linear(c.hidden, c.hidden)
@@ -85,21 +98,74 @@ class PrimalNet(nn.Module):
         z = torch.zeros(batch, self.config.lstm)
         return z, z.clone()
 
-    def features(self, maps: torch.Tensor, vectors: torch.Tensor) -> torch.Tensor:
-        """The LSTM's input for a batch of observations (no recurrence)."""
+    def conv_blocked(self, maps: torch.Tensor) -> torch.Tensor:
+        """``self.conv(maps)`` without gradients, the activations kept in oneDNN's blocked layout
+        from the first convolution to the last.
+
+        The plain path converts every convolution's input to that layout and
+        its output back, and runs ReLU and pooling on the plain layout in
+        between: at batch 1024 about half of the forward's time
+        (``scripts/bench_policy.py``). Same oneDNN convolution kernels, so the
+        same numbers. The weights are read from the parameters at each call
+        (the trainer's evaluation runner shares the net it trains).
+        """
+        if torch.is_grad_enabled():
+            raise RuntimeError("PrimalNet.conv_blocked is for inference only (no autograd through oneDNN tensors)")
+        if len(maps) > BLOCKED_CHUNK:
+            return torch.cat([self.conv_blocked(part) for part in maps.split(BLOCKED_CHUNK)])
+        x = maps.contiguous().to_mkldnn()
+        layers = iter(self.conv)
+        for layer in layers:
+            if isinstance(layer, nn.Conv2d):
+                x = torch.mkldnn_convolution(x, layer.weight, layer.bias, layer.padding, layer.stride,
+                                             layer.dilation, layer.groups)
+            elif isinstance(layer, nn.ReLU):
+                x = x.relu_()
+            elif isinstance(layer, nn.MaxPool2d):
+                x = F.max_pool2d(x, layer.kernel_size, layer.stride, layer.padding, layer.dilation, layer.ceil_mode)
+            else:  # the Flatten: plain tensors for the rest
+                x = layer(x.to_dense())
+                break
+        for layer in layers:
+            x = layer(x)
+        return x
+
+    def conv_activity(self, maps: torch.Tensor) -> list[float]:
+        """For each ReLU of the convolutional stack, the share of its units (channels; the last
+        one's features) that fire on at least one of ``maps``.
+
+        A layer at 0 passes nothing on: the policy no longer sees its view
+        and decides from the goal vector and its memory alone (dying ReLUs;
+        see the training ``health.csv``).
+        """
+        shares = []
+        with torch.no_grad():
+            x = maps
+            for layer in self.conv:
+                x = layer(x)
+                if isinstance(layer, nn.ReLU):
+                    fired = (x > 0).flatten(2).any(2) if x.dim() == 4 else x > 0
+                    shares.append(fired.any(0).float().mean().item())
+        return shares
+
+    def features(self, maps: torch.Tensor, vectors: torch.Tensor, blocked: bool = False) -> torch.Tensor:
+        """The LSTM's input for a batch of observations (no recurrence); ``blocked``: see :meth:`conv_blocked`."""
         v = vectors
         if self.config.distance_scale != 1.0:
             v = torch.cat([v[:, :2], v[:, 2:] / self.config.distance_scale], dim=1)
-        x = torch.cat([self.conv(maps), self.goal(v)], dim=1)
+        x = torch.cat([self.conv_blocked(maps) if blocked else self.conv(maps), self.goal(v)], dim=1)
         h = self.fc2(torch.relu(self.fc1(x)))
         return torch.relu(h + x)
 
     def heads(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         return self.policy(h), self.value(h).squeeze(-1), self.blocking(h).squeeze(-1)
 
-    def forward(self, maps, vectors, state):
-        """One step: returns (policy logits, value, blocking logit, new LSTM state)."""
-        h, c = self.lstm(self.features(maps, vectors), state)
+    def forward(self, maps, vectors, state, blocked: bool = False):
+        """One step: returns (policy logits, value, blocking logit, new LSTM state).
+
+        ``blocked`` (inference only) runs the convolutions as :meth:`conv_blocked`.
+        """
+        h, c = self.lstm(self.features(maps, vectors, blocked), state)
         logits, value, blocking = self.heads(h)
         return logits, value, blocking, (h, c)
 

@@ -25,6 +25,11 @@ DECISION_MODES = ("greedy", "sample")
 # "none": an invalid choice fails and the agent stays (the paper's test rule);
 # "valid": choose among the training-mode valid actions only (primal.world.valid_action_masks).
 ACTION_FILTERS = ("none", "valid")
+# From this many agents per call on, the convolutions run in oneDNN's blocked layout
+# (PrimalNet.conv_blocked): same numbers, the forward about 2x faster at batch 1024;
+# at batch 1 the extra conversions cost more than they save (decide: 0.73 ms plain,
+# 1.03 ms blocked; batch 2: 1.34 and 1.22 ms).
+BLOCKED_MIN_BATCH = 2
 
 
 def _splitmix64(x: np.ndarray) -> np.ndarray:
@@ -46,11 +51,12 @@ class PolicyRunner:
     """A loaded network plus the recurrent state of every agent it decides for.
 
     ``mode`` "greedy" takes the most likely action (the paper's test rule);
-    "sample" draws from the policy's distribution.
+    "sample" draws from the policy's distribution.  ``blocked`` False keeps
+    every batch on the plain convolution path (the reference the tests compare with).
     """
 
     def __init__(self, net: PrimalNet, meta: dict | None = None, mode: str = "greedy", seed: int | None = None,
-                 action_filter: str | None = None):
+                 action_filter: str | None = None, blocked: bool | None = None):
         if mode not in DECISION_MODES:
             raise ValueError(f"decision mode {mode!r} is not one of {DECISION_MODES}")
         action_filter = action_filter or (meta or {}).get("action_filter", "none")
@@ -63,7 +69,11 @@ class PolicyRunner:
         self.seed = 0 if seed is None else int(seed)
         self.rng = np.random.default_rng(seed)
         self.distance_cap = self.meta.get("observation", {}).get("distance_cap")
-        self._state: dict[Hashable, tuple[torch.Tensor, torch.Tensor]] = {}
+        # None: the oneDNN path for batches of BLOCKED_MIN_BATCH or more, where torch has oneDNN.
+        self.blocked = torch.backends.mkldnn.is_available() if blocked is None else blocked
+        # Each agent's LSTM state: (h, c, i), row i of the batch its last call returned
+        # (no per-agent tensors: 1024 agents a step made 2,048 views, 3 ms).
+        self._state: dict[Hashable, tuple[torch.Tensor, torch.Tensor, int]] = {}
 
     @classmethod
     def from_file(cls, path=None, mode: str | None = None, seed: int | None = None, action_filter: str | None = None) -> "PolicyRunner":
@@ -80,6 +90,18 @@ class PolicyRunner:
             self._state.clear()
         for k in keys or ():
             self._state.pop(k, None)
+
+    def _gather(self, keys: Sequence[Hashable]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The LSTM state of ``keys``, zero for agents without one."""
+        rows = [self._state.get(k) for k in keys]
+        first = rows[0]
+        if first is not None and all(r is not None and r[0] is first[0] for r in rows):  # all from one call
+            idx = torch.tensor([r[2] for r in rows])
+            return first[0].index_select(0, idx), first[1].index_select(0, idx)
+        zero_h, zero_c = self.net.initial_state(1)
+        h = torch.cat([zero_h if r is None else r[0][r[2] : r[2] + 1] for r in rows])
+        c = torch.cat([zero_c if r is None else r[1][r[2] : r[2] + 1] for r in rows])
+        return h, c
 
     def _draws(self, keys: Sequence[Hashable], step: int | None) -> np.ndarray:
         """Uniform draws in [0, 1) for sampling; keyed by (seed, agent, step) when ``step`` is given, so
@@ -102,12 +124,9 @@ class PolicyRunner:
         n = len(keys)
         if n == 0:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 5), dtype=np.float32)
-        zero_h, zero_c = self.net.initial_state(1)
-        h = torch.cat([self._state.get(k, (zero_h, zero_c))[0] for k in keys])
-        c = torch.cat([self._state.get(k, (zero_h, zero_c))[1] for k in keys])
-        logits, _, _, (h, c) = self.net(torch.from_numpy(maps), torch.from_numpy(vectors), (h, c))
-        for i, k in enumerate(keys):
-            self._state[k] = (h[i : i + 1], c[i : i + 1])
+        blocked = self.blocked and n >= BLOCKED_MIN_BATCH
+        logits, _, _, (h, c) = self.net(torch.from_numpy(maps), torch.from_numpy(vectors), self._gather(keys), blocked=blocked)
+        self._state.update(zip(keys, ((h, c, i) for i in range(n))))
         probs = torch.softmax(logits, dim=1).numpy().astype(np.float32)
         if self.action_filter == "valid" and valid is not None:
             probs = probs * valid

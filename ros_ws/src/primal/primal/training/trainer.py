@@ -46,6 +46,10 @@ CURVE_FIELDS = [
     "loss_value", "loss_policy", "entropy", "loss_valid", "loss_blocking", "loss_bc", "bc_accuracy", "lr",
 ]
 EVAL_FIELDS = ["round", "episodes", "wall_s", "mode", "cell", "success", "mean_steps"]
+HEALTH_FIELDS = ["round", "conv_alive_min", "conv_alive"]
+# Observations the network's health is judged on at every checkpoint: fixed per seed, drawn
+# apart from the training random state (resuming stays exact).
+HEALTH_INSTANCES = 16
 
 
 @dataclass
@@ -87,6 +91,7 @@ class Trainer:
         self.demo_pool: list[Demo] = load_demo_dirs(config.demo_dirs)
         self.demo_uses = np.zeros(len(self.demo_pool), dtype=np.int64)
         self.stream: DemoStream | None = None
+        self._health_probe: torch.Tensor | None = None
         self._resume()
 
     # ----------------------------------------------------------------- persistence
@@ -112,7 +117,7 @@ class Trainer:
         self.rng.bit_generator.state = ck["numpy_rng"]
         torch.set_rng_state(ck["torch_rng"])
         # Rows logged after the checkpoint belong to rounds that are about to be redone.
-        for name in ("curves.csv", "eval.csv"):
+        for name in ("curves.csv", "eval.csv", "health.csv"):
             path = self.run_dir / name
             if path.exists():
                 with open(path, newline="") as f:
@@ -141,9 +146,30 @@ class Trainer:
         torch.save(ck, tmp)
         os.replace(tmp, self.checkpoint_path)
         save_model(self.run_dir / "model.safetensors", self.net, self.model_metadata())
+        self._log_health()
         from .curves import plot_curves
 
         plot_curves(self.run_dir)
+
+    def _health_maps(self) -> torch.Tensor:
+        rng = np.random.default_rng([self.cfg.seed, 0x4EA17])
+        maps = []
+        for _ in range(HEALTH_INSTANCES):
+            inst = self.dist.sample(rng)
+            builder = ObservationBuilder(inst.grid, fov=self.cfg.net.fov, distance_cap=self.cfg.distance_cap)
+            maps.append(builder.build(inst.starts, inst.goals)[0])
+        return torch.from_numpy(np.concatenate(maps))
+
+    def _log_health(self) -> None:
+        """health.csv: how much of the convolutional stack still fires (0 in a layer: blind to the view)."""
+        if self._health_probe is None:
+            self._health_probe = self._health_maps()
+        alive = self.net.conv_activity(self._health_probe)
+        self._append("health.csv", HEALTH_FIELDS, {"round": self.round, "conv_alive_min": round(min(alive), 4),
+                                                   "conv_alive": " ".join(f"{a:.3f}" for a in alive)})
+        if min(alive) == 0:
+            print(f"round {self.round}: a convolutional layer fires on none of the health probe's views "
+                  f"(alive shares {alive}): the policy is blind to its view", flush=True)
 
     def model_metadata(self) -> dict:
         return {
