@@ -18,7 +18,7 @@ imitation_probability: 0.5
 imitation_batch: 4
 imitation_chunk: 32
 imitation_rest_steps: 2
-imitation_warmup_rounds: 2000
+imitation_warmup_rounds: 1200
 expert_epsilon: 2.0
 expert_time_limit: 2.0
 episode_length: 256

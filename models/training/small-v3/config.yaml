@@ -23,13 +23,13 @@ imitation_probability: 0.5
 imitation_batch: 4
 imitation_chunk: 32
 imitation_rest_steps: 2
-imitation_warmup_rounds: 2000
+imitation_warmup_rounds: 1200
 expert_epsilon: 2.0
 expert_time_limit: 2.0
 episode_length: 256
 update_every: 128
 gamma: 0.95
-learning_rate: 0.001
+learning_rate: 0.0005
 lr_decay: 7.5e-05
 value_weight: 0.5
 entropy_weight: 0.01
