@@ -205,12 +205,18 @@ def test_a_restarted_sim_resumes_from_its_event_log_and_nothing_moves_meanwhile(
     resumed = start_sim(ros_processes, tmp_path, 3, "step_timeout_s:=5.0", "max_steps:=150", "step_period_s:=0.3", f"resume_from:={log}")
     wait_until(lambda: resumed.returncode is not None, "the resumed sim to finish", executor=ros_executor, timeout=120)
     assert resumed.returncode == 0, resumed.describe()
-    first = seen[before]
-    assert first.step == last_logged + 1  # one step in which nobody moved
-    at_kill = [m for m in seen[:before] if m.step == last_logged]
-    if at_kill:  # the robots are where the dead sim left them
-        assert cells(first) == cells(at_kill[-1])
-    assert [m.step for m in seen[before:]] == sorted(m.step for m in seen[before:])
     summary, events = read_run(tmp_path)
     assert summary["solved"] and summary["steps"] > last_logged, summary
-    assert [e["event"] for e in events].count("start") == 2  # one log, both runs
+    starts = [i for i, e in enumerate(events) if e["event"] == "start"]
+    assert len(starts) == 2  # one log, both runs
+    # Judged on the log: a resumed run that solves in a few steps can end before this test's node has
+    # matched the new sim's (volatile) state publisher.
+    dead_run = [e for e in events[:starts[1]] if e["event"] == "step"]
+    resumed_run = [e for e in events[starts[1]:] if e["event"] == "step"]
+    assert dead_run[-1]["step"] == last_logged
+    assert [e["step"] for e in resumed_run] == list(range(last_logged + 1, last_logged + 1 + len(resumed_run)))
+    first = resumed_run[0]
+    assert all(r["from"] == r["to"] for r in first["robots"])  # one step in which nobody moved
+    # ... from where the dead sim left them
+    assert {r["robot_id"]: r["to"] for r in dead_run[-1]["robots"]} == {r["robot_id"]: r["from"] for r in first["robots"]}
+    assert [m.step for m in seen[before:]] == sorted(m.step for m in seen[before:])
