@@ -197,7 +197,9 @@ def test_kill_9_of_any_node_in_a_loop_of_runs_leaves_the_rest_consistent_and_eac
         run_dir.mkdir()
         states.clear()
         # A step waits up to 0.6 s for the live planners' moves, then the dead one's robots stay.
-        sim_params = ("step_timeout_s:=0.6", "step_period_s:=0.2", "max_steps:=150")
+        # At least 0.5 s a step: with a good policy the scene is solved in ~11 steps, which at 0.2 s could
+        # end before this test's node matched a restarted run's new sim (seen in a clean clone).
+        sim_params = ("step_timeout_s:=0.6", "step_period_s:=0.5", "max_steps:=150")
         t0 = time.monotonic()
         commands = {
             "fleet_planner": [FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=[robot_0, robot_1]",
