@@ -5,6 +5,8 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
+import torch
 import yaml
 
 from primal.instances import TrainingDistribution
@@ -80,6 +82,33 @@ def test_train_resume_and_curves(tmp_path):
     (tmp_path / "c2.yaml").write_text(yaml.safe_dump(cfg))
     r = run_train(tmp_path / "c2.yaml", run)
     assert r.returncode != 0 and "differs from the config" in r.stderr
+    # A fork starts from the run's weights, on a config of its own, and says so when they cannot fit.
+    from primal.errors import InputError
+    from primal.training.config import TrainConfig
+    from primal.training.trainer import Trainer
+
+    for source in (run / "checkpoint.pt", run / "model.safetensors"):
+        fork = Trainer(TrainConfig.from_dict({**cfg, "init_from": str(source), "num_agents": [2, 6]}), tmp_path / f"fork-{source.suffix[1:]}")
+        assert fork.round == 0 and all(torch.equal(a, b) for a, b in zip(fork.net.state_dict().values(), net.state_dict().values()))
+    wide = {**cfg, "net": {**cfg["net"], "hidden": 32}, "init_from": str(run / "model.safetensors")}
+    with pytest.raises(InputError, match="init_from: network"):
+        Trainer(TrainConfig.from_dict(wide), tmp_path / "fork-wide")
+
+
+def test_team_sizes_drawn_log_uniformly_within_the_free_space_cap():
+    from primal.instances import TrainingDistribution
+
+    dist = TrainingDistribution(sizes=(10, 40), size_weights=(1.0, 1.0), num_agents=(4, 48), team_share_max=0.15)
+    rng = np.random.default_rng(0)
+    teams = {10: [], 40: []}
+    for _ in range(300):
+        inst = dist.sample(rng)
+        n, free = len(inst.starts), int((~inst.grid).sum())
+        assert 4 <= n <= 48 and (n == 4 or n <= 0.15 * free)
+        teams[inst.grid.shape[0]].append(n)
+    assert max(teams[10]) <= 15 and max(teams[40]) > 32  # the cap keeps 10-worlds' crowds to their size
+    small = np.mean([n <= 12 for n in teams[40]])
+    assert 0.25 < small < 0.6  # log-uniform: 4-12 drawn about as often as 12-48 (a uniform draw: 0.2)
 
 
 def test_conv_activity_finds_a_dead_layer():

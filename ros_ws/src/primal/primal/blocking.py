@@ -7,16 +7,25 @@ every other agent's current cell as an obstacle.
 
 Only a path through ``i``'s cell can get shorter when ``i`` is removed, so the
 static distance through that cell bounds the gain from below and most pairs
-are settled without a second search.
+are settled without a second search.  A* on an unreachable goal searches the
+whole world before it gives up, so reachability is settled first, and without
+A*: the goal is usually walled in by a few agents, and a small search from
+both ends proves it at the cost of the walled-in side (removing ``i`` can then
+only help if ``i``'s cell borders that side); when both sides are large, one
+labelling of the free regions around the agents answers every pair.
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 
 from .planners.astar import INF, astar, distance_cache
 
 MARGIN = 10
+# Cells the two-sided search may visit before leaving the question to A*.
+WALL_SEARCH_CELLS = 128
 
 
 class BlockingJudge:
@@ -27,34 +36,114 @@ class BlockingJudge:
         self.grid = self.cache.grid
         self.margin = margin
         self._state_key: bytes | None = None
-        self._base: dict[int, int | None] = {}
+        # Per agent j, for the current state: its path length, or
+        # the cells of the walled-in side that proves there is none (None: no such side found).
+        self._base: dict[int, int | frozenset | None] = {}
+        self._labels: list[int] | None = None
 
     def _path_length(self, positions: np.ndarray, j: int, skip: int | None) -> int | None:
         blocked = [(int(x), int(y)) for k, (x, y) in enumerate(positions) if k != j and k != skip]
         path = astar(self.grid, tuple(positions[j]), tuple(self._goals[j]), blocked, self.cache)
         return None if path is None else len(path) - 1
 
+    def _walled_in(self, j: int, open_cell: int = -1) -> frozenset | bool | None:
+        """The cells of a side (grown from j's cell or its goal) that the other agents wall in,
+        ``open_cell`` counting as free; True when the two sides meet, None when neither ran out
+        within the search's budget."""
+        s, g = self._cells[j], self._goal_cells[j]
+        occupied = self._occupied
+        if g in occupied and g != open_cell:
+            return frozenset()
+        nbrs = self.cache.nbrs
+        seen = ({s}, {g})
+        todo = (deque([s]), deque([g]))
+        while todo[0] and todo[1] and len(seen[0]) + len(seen[1]) <= WALL_SEARCH_CELLS:
+            side = 0 if len(todo[0]) <= len(todo[1]) else 1
+            mine, other = seen[side], seen[1 - side]
+            for n in nbrs[todo[side].popleft()]:
+                # j's own cell is never an obstacle to j.
+                if n in mine or (n in occupied and n != open_cell and n != s):
+                    continue
+                if n in other:
+                    return True
+                mine.add(n)
+                todo[side].append(n)
+        if todo[0] and todo[1]:
+            return None
+        return frozenset(seen[0] if not todo[0] else seen[1])
+
+    def _regions(self) -> list[int]:
+        """Region label of every flat cell that is free and holds no agent (-1 elsewhere), for this state."""
+        if self._labels is None:
+            nbrs, free, occupied = self.cache.nbrs, self.cache.free, self._occupied
+            labels = [-1] * self.cache.size
+            label = 0
+            for v in range(self.cache.size):
+                if labels[v] >= 0 or not free[v] or v in occupied:
+                    continue
+                labels[v] = label
+                todo = [v]
+                while todo:
+                    for n in nbrs[todo.pop()]:
+                        if labels[n] < 0 and n not in occupied:
+                            labels[n] = label
+                            todo.append(n)
+                label += 1
+            self._labels = labels
+        return self._labels
+
+    def _connected(self, j: int, open_cell: int = -1) -> bool:
+        """Whether j reaches its goal around the other agents, ``open_cell`` counting as free."""
+        s, g = self._cells[j], self._goal_cells[j]
+        if g in self._occupied and g != open_cell:
+            return False
+        labels, nbrs = self._regions(), self.cache.nbrs
+        target = labels[g]
+        near_start = {labels[n] for n in nbrs[s]}
+        if target in near_start:
+            return True
+        if open_cell < 0:
+            return False
+        near_open = {labels[n] for n in nbrs[open_cell]}
+        return target in near_open and (s in nbrs[open_cell] or bool((near_start & near_open) - {-1}))
+
+    def _reaches(self, j: int, open_cell: int = -1) -> frozenset | bool | None:
+        """True if j reaches its goal, else the walled-in side that proves it cannot, or None."""
+        walled = self._walled_in(j, open_cell)
+        if walled is None:
+            return True if self._connected(j, open_cell) else None
+        return walled
+
     def __call__(self, world, i: int) -> bool:
         positions, goals = world.positions, world.goals
+        c = self.cache
         key = positions.tobytes() + goals.tobytes()
         if key != self._state_key:
-            self._state_key, self._base = key, {}
+            self._state_key, self._base, self._labels = key, {}, None
+            self._cells = [c.index((int(x), int(y))) for x, y in positions]
+            self._goal_cells = [c.index((int(x), int(y))) for x, y in goals]
+            self._occupied = set(self._cells)
         self._goals = goals
-        c = self.cache
-        here = c.index(tuple(positions[i]))
+        cells, goal_cells = self._cells, self._goal_cells
+        here = cells[i]
         for j in range(len(positions)):
-            if j == i or np.array_equal(positions[j], goals[j]):
+            sj, gj = cells[j], goal_cells[j]
+            if j == i or sj == gj:
                 continue
-            sj, gj = c.index(tuple(positions[j])), c.index(tuple(goals[j]))
             through = c.dist(here)[sj] + c.dist(gj)[here]
             if through >= INF:
                 continue  # no path of j can use i's cell
             if j not in self._base:
-                self._base[j] = self._path_length(positions, j, None)
+                reaches = self._reaches(j)
+                self._base[j] = self._path_length(positions, j, None) if reaches is True else reaches
             base = self._base[j]
-            if base is not None and base - through <= self.margin:
+            if isinstance(base, int):
+                if base - through > self.margin and base - self._path_length(positions, j, i) > self.margin:
+                    return True
                 continue
-            without = self._path_length(positions, j, i)
-            if without is not None and (base is None or base - without > self.margin):
+            # j cannot reach its goal now: i blocks it if removing i opens a way.
+            if isinstance(base, frozenset) and not any(n in base for n in c.nbrs[here]):
+                continue
+            if self._reaches(j, open_cell=here) is True:
                 return True
         return False

@@ -115,13 +115,24 @@ class TrainingDistribution:
     density_mode: float = 0.33
     density_high: float = 0.5
     num_agents: int | tuple[int, int] = 8  # a fixed team size, or an inclusive (min, max) range
+    # Most agents per free cell: caps a team drawn from a range, so a 10-world is not
+    # handed a 40x40 world's crowd (None = no cap).
+    team_share_max: float | None = None
 
     def sample(self, rng: np.random.Generator) -> Instance:
         p = np.asarray(self.size_weights, dtype=float)
         size = int(rng.choice(self.sizes, p=p / p.sum()))
         density = float(rng.triangular(self.density_low, self.density_mode, self.density_high))
         if isinstance(self.num_agents, int):
-            n = self.num_agents
-        else:
-            n = int(rng.integers(self.num_agents[0], self.num_agents[1] + 1))
-        return random_instance(rng, size, density, n)
+            return random_instance(rng, size, density, self.num_agents)
+        low, high = self.num_agents
+        for _ in range(100):
+            grid = random_grid(rng, size, density)
+            # Log-uniform: each doubling of the team is drawn as often (4-8 as often as 32-64).
+            n = int(round(np.exp(rng.uniform(np.log(low), np.log(high + 1))) - 0.5))
+            if self.team_share_max is not None:
+                n = min(n, int(self.team_share_max * int((~grid).sum())))
+            placed = place_agents(rng, grid, max(low, min(n, high)))
+            if placed is not None:
+                return Instance(grid, *placed)
+        raise ValueError(f"could not place {low}-{high} agents in {size}x{size} worlds at density {density:.2f}")

@@ -44,7 +44,9 @@ class TrainConfig:
     num_envs: int = 3
     """Environments stepped in parallel (the paper: 3)."""
     num_agents: int | list[int] = 8
-    """Agents per environment: a number (the paper: 8) or an inclusive [min, max] range."""
+    """Agents per environment: a number (the paper: 8) or an inclusive [min, max] range, drawn log-uniformly."""
+    team_share_max: float | None = None
+    """Most agents per free cell of a world, capping a team drawn from a range (None = no cap)."""
     sizes: list[int] = field(default_factory=lambda: [10, 40, 70])
     """World sides to draw from (the paper: 10, 40, 70)."""
     size_weights: list[float] = field(default_factory=lambda: [2.0, 1.0, 1.0])
@@ -103,6 +105,8 @@ class TrainConfig:
     """Background processes generating fresh demonstrations (0 = use demo_dirs only)."""
     torch_threads: int = 1
     """Threads torch may use in the training process."""
+    init_from: str | None = None
+    """Weights a new run starts from (a model .safetensors or a run's checkpoint.pt; None = fresh He initialisation)."""
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "config") -> "TrainConfig":
@@ -146,6 +150,10 @@ class TrainConfig:
             (self.update_every >= 1 and self.episode_length >= 1, "update_every and episode_length must be positive"),
             (len(self.sizes) == len(self.size_weights), "sizes and size_weights must have the same length"),
             (self.learning_rate > 0, "learning_rate must be positive"),
+            (isinstance(self.num_agents, int) and self.num_agents >= 1
+             or isinstance(self.num_agents, list) and len(self.num_agents) == 2 and 1 <= self.num_agents[0] <= self.num_agents[1],
+             "num_agents must be a positive number or a [min, max] range"),
+            (self.team_share_max is None or 0 < self.team_share_max <= 1, "team_share_max must be in (0, 1]"),
         ]
         for ok, message in checks:
             if not ok:

@@ -87,6 +87,7 @@ class Trainer:
             size_weights=tuple(config.size_weights),
             density_mode=config.density_mode,
             num_agents=config.num_agents if isinstance(config.num_agents, int) else tuple(config.num_agents),
+            team_share_max=config.team_share_max,
         )
         self.demo_pool: list[Demo] = load_demo_dirs(config.demo_dirs)
         self.demo_uses = np.zeros(len(self.demo_pool), dtype=np.int64)
@@ -101,6 +102,8 @@ class Trainer:
 
     def _resume(self) -> None:
         if not self.checkpoint_path.exists():
+            if self.cfg.init_from:
+                self._load_initial_weights(self.cfg.init_from)
             self.cfg.dump(self.run_dir / "config.yaml")
             return
         saved = TrainConfig.load(self.run_dir / "config.yaml")
@@ -128,6 +131,25 @@ class Trainer:
                         w = csv.DictWriter(f, fieldnames=fields)
                         w.writeheader()
                         w.writerows(r for r in rows if int(r["round"]) <= self.round)
+
+    def _load_initial_weights(self, path: str) -> None:
+        """Start a new run from another run's weights (a fork: fresh optimiser and counters)."""
+        from ..errors import InputError
+        from ..policy.model_io import load_model
+
+        if not os.path.exists(path):
+            raise InputError(path, "init_from: no such file")
+        if path.endswith(".safetensors"):
+            net, meta = load_model(path)
+            if meta["net"] != self.cfg.net.to_dict():
+                raise InputError(path, f"init_from: network {meta['net']} differs from the config's {self.cfg.net.to_dict()}")
+            state = net.state_dict()
+        else:
+            state = torch.load(path, weights_only=True)["net"]
+        try:
+            self.net.load_state_dict(state)
+        except RuntimeError as e:
+            raise InputError(path, f"init_from: weights do not fit the config's network ({str(e).splitlines()[0]})") from None
 
     def round_in_checkpoint(self) -> int:
         return int(torch.load(self.checkpoint_path, weights_only=True)["round"])
