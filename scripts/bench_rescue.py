@@ -21,6 +21,9 @@ rescues per instance; median runtime.
         [--rescue-time-limit 10] [--stall-steps 32] [--cells default|quick|SPEC;...]
         [--planners primal,primal+rescue,lacam,odrm:10] [--json OUT.json]
 
+``primal+rescue:H`` executes at most H planned steps per rescue, then hands
+back to the policy (the whole plan once the policy's step cap is reached).
+
 A cell SPEC is ``SIDE/DENSITY/N[,N...]`` (paper random worlds) or
 ``KIND:SIDE/N[,N...]`` with KIND random (density 0.2), maze or warehouse.
 """
@@ -179,9 +182,11 @@ def run_planner(name: str, inst: Instance, k: int, args, runner: PolicyRunner | 
         res = run_episode(runner, inst.grid, inst.starts, inst.goals, cap, seed=args.seed + k)
         solved, paths = res.solved, res.paths
         out["policy_step_share"] = 1.0
-    elif name == "primal+rescue":
+    elif name.split(":")[0] == "primal+rescue":
+        # primal+rescue:H executes at most H planned steps per rescue before the policy takes over again.
+        horizon = int(name.split(":", 1)[1]) if ":" in name else None
         res = run_with_rescue(runner, inst.grid, inst.starts, inst.goals, cap, seed=args.seed + k,
-                              stall_steps=args.stall_steps, time_limit=args.rescue_time_limit)
+                              stall_steps=args.stall_steps, time_limit=args.rescue_time_limit, horizon=horizon)
         solved, paths = res.solved, res.paths
         out.update(policy_step_share=res.policy_step_share, rescues=len(res.rescues),
                    rescue_runtime_s=sum(r["runtime_s"] for r in res.rescues))
