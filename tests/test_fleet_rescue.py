@@ -199,3 +199,27 @@ def test_a_silent_rescue_planner_s_robots_go_back_to_their_planners():
     assert out.claim is None and not out.moves and not rescuer.active and "plan dropped" in out.failed
     claims, _ = run(sim, rescuer, lambda r: STAY)
     assert sim.solved() and (claims[0].step, claims[0].reason) == (6, "stall")
+
+
+def test_a_lost_claim_is_planned_and_claimed_again():
+    from primal.fleet_rescue import CLAIM_RETRY_STATES
+
+    sim = fleet()
+    rescuer = FleetRescuer(GRID, stall_steps=1)
+    sim.start()
+    rescuer.on_state(sim.step, infos(sim))
+    sim.advance()
+    first = rescuer.on_state(sim.step, infos(sim)).claim
+    assert first is not None and first.reason == "stall"
+    # The sim never hears of it: the robots stay with their planners (which keep them still here).
+    for _ in range(CLAIM_RETRY_STATES - 1):
+        sim.advance()
+        out = rescuer.on_state(sim.step, infos(sim))
+        assert out.claim is None and not out.moves
+    sim.advance()
+    again = rescuer.on_state(sim.step, infos(sim)).claim
+    assert again is not None and again.step == first.step + CLAIM_RETRY_STATES and set(again.robot_ids) == set(first.robot_ids)
+    # This one arrives, and the rescue runs to the goals as usual.
+    sim.set_rescue(again.robot_ids, again.step, again.reason, again.planned_steps, again.runtime_s)
+    run(sim, rescuer, lambda r: STAY)
+    assert sim.solved() and [r["reason"] for r in sim.summary()["rescues"]] == ["replan"]

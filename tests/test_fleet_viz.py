@@ -152,6 +152,59 @@ def test_recorder_needs_a_sink_and_a_map(tmp_path):
     assert img[1, 0] > img[1, 1] and img[0, 0] == 160 and img[1, 1] < 64
 
 
+def test_rescue_lines_come_from_the_states_and_claims_only_add_detail(tmp_path):
+    from primal_sim.rerun_log import FleetRecorder, RescueClaim, RescueLines
+
+    rrd = tmp_path / "rescue.rrd"
+    with FleetRecorder(rrd) as recorder:
+        lines = RescueLines(recorder)
+
+        def state(step, rescued, present="abc"):
+            lines.on_state(step, list(rescued), list(present), STAMP0_NS + step * STEP_NS)
+
+        for step in range(3):
+            state(step, "")
+        lines.on_claim(RescueClaim(1, ("a",), "stall", 2, 0.001))  # the sim applies the last one it got
+        lines.on_claim(RescueClaim(2, ("b", "a"), "stall", 7, 0.004))  # before the change it makes
+        state(3, "ab")
+        state(4, "ab")
+        lines.on_claim(RescueClaim(4, ("a", "b"), "replan", 5, 0.002))  # the same robots: no change
+        state(5, "ab")
+        state(6, "")  # no claim: the sim's hand-back
+        state(7, "")
+        state(8, "abc")  # its claim missed the next state: a detail line, not a second one
+        state(9, "abc")
+        lines.on_claim(RescueClaim(7, ("a", "b", "c"), "stall", 9, 0.01))
+        state(10, "ab", present="ab")  # c left the fleet: no change of the rescue
+        state(11, "", present="ab")
+        lines.on_claim(RescueClaim(10, (), "done"))  # after the state it shows in, before the next one
+        state(12, "a", present="ab")
+        lines.on_claim(RescueClaim(11, ("a",), "stall", 3, 0.001))
+        state(13, "", present="ab")
+        lines.flush()  # the end at 13 is held: logged on closing
+
+    got = read(rrd, "/fleet/rescue", index="log_time")  # a row per line logged, in order
+    assert [(s, t[0]) for s, t in zip(got["step"], got["TextLog:text"])] == [
+        (3, "rescue (stall) at step 3: 7 planned steps in 0.004 s for 2 robots: a, b (decided on state 2)"),
+        (6, "rescue ended (the sim took them back) at step 6: robots handed back"),
+        (8, "rescue (claim not seen) at step 8 for 3 robots: a, b, c"),
+        (11, "rescue ended (done) at step 11: robots handed back (decided on state 10)"),
+        (12, "rescue (stall) at step 12: 3 planned steps in 0.001 s for 1 robot: a (decided on state 11)"),
+        (13, "rescue ended (the sim took them back) at step 13: robots handed back"),
+    ]
+    under_rescue = read(rrd, "/metrics/under_rescue", index="log_time")["Scalars:scalars"]
+    assert [v[0] for v in under_rescue] == [2, 0, 3, 0, 1, 0]
+    assert got["ros_time"][0].value == STAMP0_NS + 3 * STEP_NS
+    detail = read(rrd, "/fleet/rescue/detail", index="log_time")
+    assert [(s, t[0]) for s, t in zip(detail["step"], detail["TextLog:text"])] == [
+        (1, "claim (stall) decided on state 1: 2 planned steps in 0.001 s for 1 robot: a: "
+            "replaced by the one decided on state 2"),
+        (4, "claim (replan) decided on state 4: 5 planned steps in 0.002 s for 2 robots: a, b: it changed nothing"),
+        (8, "claim (stall) decided on state 7: 9 planned steps in 0.010 s for 3 robots: a, b, c: "
+            "came after the line at step 8"),
+    ]
+
+
 @pytest.fixture
 def ros_env():
     require_ros_env()

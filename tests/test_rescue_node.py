@@ -6,6 +6,7 @@ itself must see nothing from it.
 """
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -129,7 +130,7 @@ def test_a_killed_rescue_planner_s_robots_go_back_to_their_planners(ros_node, ro
 
     from primal_msgs.msg import FleetState
 
-    from primal_planner.interface import STATE_QOS
+    from primal_planner.interface import RESCUE_TOPIC, STATE_QOS
     from ros_helpers import clean_fastdds_shm
 
     states = {}
@@ -150,6 +151,9 @@ def test_a_killed_rescue_planner_s_robots_go_back_to_their_planners(ros_node, ro
     try:
         wait_until(lambda: commanding() is not None, "rescue moves", executor=ros_executor, processes=[proc],
                    timeout=120)
+        # fleet_viz (with the sim, fleet/rescue's other subscriber) in the graph: it records the hand-back on.
+        wait_until(lambda: ros_node.count_subscribers(RESCUE_TOPIC) >= 2, "fleet_viz", executor=ros_executor,
+                   processes=[proc], timeout=30)
         rescue = next(c for c in psutil.Process(proc.pid).children() if str(RESCUE) in " ".join(c.cmdline()))
         os.kill(rescue.pid, signal.SIGKILL)
         killed_at = max(states)
@@ -181,18 +185,38 @@ def test_a_killed_rescue_planner_s_robots_go_back_to_their_planners(ros_node, ro
     steps = {e["step"]: e for e in events if e["event"] == "step"}
     after = [r for k, e in steps.items() if k > timeout["fleet_step"] + 1 for r in e["robots"]]
     assert any(r["source"] == "primal" for r in after) and any(r["source"] == "rescue" for r in after)
-    # The Rerun view: a line per claim, and one for the sim's hand-back.
+    # The Rerun view: a line per change of the robots under rescue between two states, as the sim's event log
+    # has them: the last claim (or its own hand-back) the sim got at state k shows in the states from k + 1 on.
+    # The viewer learns it from them, claim seen or not; the sim waited for it (bringup --rrd), so it has all.
     from test_fleet_viz import read
 
-    lines = [t[0] for t in read(tmp_path / "run.rrd", "/fleet/rescue")["TextLog:text"]]
-    kinds = [line.split(" at step")[0] for line in lines]
-    # The first claim always reaches the view. Which of the later lines do is not settled: the restarted
-    # planner's claim is volatile and can reach a viewer that has not matched the new publisher too late,
-    # and the viewer's timeout line is inferred from the states (seen missing in 2 of 3 runs here; the
-    # sim's event log above is the record). Any line must be one of the known kinds, in a sane order.
-    known = ["rescue (stall)", "rescue ended (timeout: the sim took them back)", "rescue ended (done)"]
-    assert kinds[0] == "rescue (stall)" and set(kinds) <= set(known), lines
-    assert kinds[-1] != "rescue ended (timeout: the sim took them back)" or len(kinds) == 2, lines
+    applied = {e["fleet_step"] + 1: e for e in claims}
+    recorded = read(tmp_path / "run.rrd", "/fleet/robots")["step"]
+    assert recorded == list(range(max(steps) + 1))
+    want, before, under, reason = [], set(), set(), None
+    for k in range(max(steps) + 1):
+        if k in applied:
+            under, reason = set(applied[k]["robots"]), applied[k]["reason"]
+        if k in recorded and under != before:
+            want.append((k, sorted(under), reason))
+            before = under
+    reasons = [reason for *_, reason in want]
+    assert "timeout" in reasons and "stall" in reasons[reasons.index("timeout"):], (recorded, want)
+    # By log time: a row per line, in the order logged (by step, two lines of one step would be one row).
+    rrd = read(tmp_path / "run.rrd", "/fleet/rescue", index="log_time")
+    lines = [t[0] for t in rrd["TextLog:text"]]
+    line_re = r"rescue (?:ended )?\((.+?)\) at step (\d+)(?:.* for \d+ robots?: (\w+(?:, \w+)*))?.*"
+    parsed = [re.fullmatch(line_re, line) for line in lines]
+    assert all(parsed), lines
+    got = [(int(m[2]), m[3].split(", ") if m[3] else [], m[1]) for m in parsed]
+    assert [(s, r) for s, r, _ in got] == [(s, r) for s, r, _ in want], lines
+    assert rrd["step"] == [s for s, *_ in want], lines
+    # A claim the viewer missed, or that came more than a state late (then at /fleet/rescue/detail), leaves
+    # its line without a reason; the sim's own hand-back never has a claim.
+    for (*_, reason), (*_, wanted) in zip(got, want):
+        assert reason in ({"the sim took them back"} if wanted == "timeout" else {wanted, "claim not seen"}), lines
+    under_rescue = read(tmp_path / "run.rrd", "/metrics/under_rescue", index="log_time")
+    assert [v[0] for v in under_rescue["Scalars:scalars"]] == [len(r) for _, r, _ in want]
     check = subprocess.run([sys.executable, str(DATA.parents[1] / "scripts" / "check_event_log.py"), str(events_path),
                             "--summary", str(summary_path)], capture_output=True, text=True, timeout=60)
     assert check.returncode == 0 and ", 0 violations" in check.stdout, check.stdout + check.stderr

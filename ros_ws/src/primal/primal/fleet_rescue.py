@@ -35,7 +35,10 @@ Silence.  The sim hands claimed robots back by itself when the rescuer says
 nothing for ``rescue_timeout_s`` (it died or hangs; the sim node's
 parameter, default :data:`DEFAULT_RESCUE_TIMEOUT_S`).  A rescuer that comes
 back and finds robots it had commanded no longer under rescue drops its plan
-and waits for the next stall.
+and waits for the next stall.  A claim the sim has not applied after
+:data:`CLAIM_RETRY_STATES` states was lost (a volatile message sent before the
+sim matched, a lossy link): the robots kept moving under their planners, so the
+rescuer plans again from where they are and claims again.
 """
 
 from __future__ import annotations
@@ -57,6 +60,9 @@ DEFAULT_CAP_MARGIN = 32
 DEFAULT_TIME_LIMIT_S = 5.0
 # Above the time limit: a re-plan is silent for up to that long, and must not pass for a dead rescuer.
 DEFAULT_RESCUE_TIMEOUT_S = 2 * DEFAULT_TIME_LIMIT_S
+# The sim applies a claim with the next step, so the state after it shows it; a few more states of
+# slack for a claim that reached the sim just after it resolved a step (a duplicate claim is harmless).
+CLAIM_RETRY_STATES = 4
 
 
 @dataclass(frozen=True)
@@ -105,6 +111,7 @@ class FleetRescuer:
         self.plan: list[list[Cell]] = []  # per claimed robot, padded; plan[i][0] its cell when planned
         self.t = 0  # the last plan configuration every claimed robot reached
         self.applied = False  # a fleet state showed every claimed robot under rescue
+        self._claimed_at = 0  # the state of the last claim
         self._fleet_key = None
         self._best = 0
         self._last_progress = 0
@@ -156,6 +163,7 @@ class FleetRescuer:
         self.plan = pad_paths(res.paths)
         self.t = 0
         self.applied = False
+        self._claimed_at = step
         length = len(self.plan[0]) - 1
         return Output(claim=Claim(step, self.claimed, reason, length, res.runtime_s))
 
@@ -175,6 +183,8 @@ class FleetRescuer:
             if self.applied:  # the sim took them back (see Silence): the plan is void
                 self._hand_back(step, robots, "taken_back")
                 return Output(failed="the sim handed the robots back (rescue_timeout_s): plan dropped")
+            if step - self._claimed_at >= CLAIM_RETRY_STATES:
+                return self._replan(step, robots)  # the claim was lost
             return Output()  # the claim is not applied yet: the planners still command them
         self.applied = True
         here = [by_id[rid].cell for rid in self.claimed]

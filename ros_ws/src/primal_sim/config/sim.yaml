@@ -13,6 +13,7 @@
     step_timeout_s: 1.0       # longest wait for a step's moves; a missing move is STAY
     step_period_s: 0.0        # shortest time between two steps
     wait_for_planners_s: 30.0 # longest wait for every robot's first move (state 0 is repeated meanwhile)
+    wait_for_subscribers: ""  # comma-separated node names (e.g. fleet_viz) step 1 also waits for on fleet/state, within wait_for_planners_s
     max_steps: 256            # end the episode after this many steps
     stop_when_solved: true    # end the episode when every robot is on its goal
     exit_when_done: true      # exit once the episode ended

@@ -47,13 +47,14 @@ def node_parameters(map_path: str, scen_path: str, agents: int = 0, *, fleet_pla
                     wait_for_planners_s: float = 60.0, rescue: bool = False,
                     stall_steps: int = DEFAULT_STALL_STEPS, rescue_timeout_s: float = DEFAULT_RESCUE_TIMEOUT_S,
                     step_period_s: float = 0.0, physical: int = 0, agv_speed: float = 2.0,
-                    agv_latency_s: float = 0.1) -> dict[str, dict]:
+                    agv_latency_s: float = 0.1, recorded: bool = False) -> dict[str, dict]:
     """``{node name: parameters}`` of every node of a scene; the scene is checked first (InputError).
 
     Shared by ``fleet_bringup`` and ``launch/fleet.launch.py``.  Planner nodes
     are named ``planner_<robot_id>``; with ``rescue`` a ``rescue_planner`` node joins them.
     The first ``physical`` robots get ``emulated_agv_<robot_id>`` and
     ``agv_bridge_<robot_id>`` nodes (executables: :func:`node_executable`).
+    With ``recorded`` the sim's step 1 waits for ``fleet_viz`` too (the recording starts at state 0).
     """
     grid_map = load_map(map_path)
     specs = robots_from_scen(scen_path, grid_map.grid, agents or None)
@@ -69,6 +70,8 @@ def node_parameters(map_path: str, scen_path: str, agents: int = 0, *, fleet_pla
     }}
     if physical:
         nodes["sim_node"]["physical_robots"] = ",".join(ids[:physical])
+    if recorded:
+        nodes["sim_node"]["wait_for_subscribers"] = "fleet_viz"
     for i, s in enumerate(specs[:physical]):
         nodes[f"emulated_agv_{s.robot_id}"] = {
             "robot_id": s.robot_id, "start_x": (s.cell[0] + 0.5) * grid_map.resolution,
@@ -215,7 +218,7 @@ def main(argv=None) -> int:
                 event_log_path=os.path.abspath(args.event_log) if args.event_log else "",
                 step_timeout_s=args.step_timeout, wait_for_planners_s=args.wait_for_planners, rescue=args.rescue,
                 stall_steps=args.stall_steps, rescue_timeout_s=args.rescue_timeout, step_period_s=args.step_period,
-                physical=args.physical, agv_speed=args.agv_speed)
+                physical=args.physical, agv_speed=args.agv_speed, recorded=bool(args.rrd))
             joins = sorted(parse_join(j) for j in args.join)
             exes = {name: _executable(*node_executable(name)) for name in nodes}
             join_exe = _executable("primal_planner", "planner_node")

@@ -1,13 +1,14 @@
 """``fleet_viz``: the fleet in Rerun, a ROS adapter over :class:`primal_sim.rerun_log.FleetRecorder`.
 
 Subscribes to ``map`` (reliable, transient local), ``fleet/state``, ``fleet/rescue``
-(a text line per rescue planner claim or hand-back, at ``/fleet/rescue``, and one
-when the sim takes robots back from a silent rescue planner) and every
-robot's ``<robot_id>/move`` (robots' topics are subscribed to as they appear in
-the fleet state) and logs them on the ``step`` timeline and, from the header
-stamps, ``ros_time``.  Sinks: an .rrd file, a spawned native viewer, a hosted
-gRPC server or a running viewer; with none chosen it spawns a viewer.  On
-SIGINT it flushes and closes the recording, so the .rrd is complete.
+(a text line at ``/fleet/rescue`` per start or end of a rescue, learnt from the
+fleet states, with the claim's details when it came: see
+:class:`primal_sim.rerun_log.RescueLines`) and every robot's ``<robot_id>/move``
+(robots' topics are subscribed to as they appear in the fleet state) and logs
+them on the ``step`` timeline and, from the header stamps, ``ros_time``.
+Sinks: an .rrd file, a spawned native viewer, a hosted gRPC server or a
+running viewer; with none chosen it spawns a viewer.  On SIGINT it flushes and
+closes the recording, so the .rrd is complete.
 
     fleet_viz --rrd run.rrd
     fleet_viz --serve --port 9876        # then: rerun rerun+http://HOST:9876/proxy
@@ -33,7 +34,7 @@ from primal.fleet import RESCUE
 from primal_planner.interface import (
     MAP_QOS, MAP_TOPIC, MOVE_QOS, RESCUE_TOPIC, STATE_QOS, STATE_TOPIC, map_msg_to_grid, move_topic, run_node,
 )
-from primal_sim.rerun_log import DEFAULT_PORT, FleetRecorder, RobotSnapshot
+from primal_sim.rerun_log import DEFAULT_PORT, FleetRecorder, RescueClaim, RescueLines, RobotSnapshot
 
 PARAMETERS = {
     # name: (default, description)
@@ -79,8 +80,7 @@ class FleetVizNode(Node):
         self._move_subs: dict[str, object] = {}
         self._moves: dict[int, dict[str, int]] = {}  # step -> robot id -> action
         self._pending_states: deque[FleetState] = deque(maxlen=STATES_KEPT)
-        self._claim_open = False  # the last fleet/rescue message claimed robots
-        self._was_rescued = False  # the last state showed robots under rescue
+        self.rescue_lines = RescueLines(self.recorder)
         self.create_subscription(OccupancyGrid, MAP_TOPIC, self.on_map, MAP_QOS)
         self.create_subscription(FleetState, STATE_TOPIC, self.on_state, STATE_QOS)
         self.create_subscription(FleetRescue, RESCUE_TOPIC, self.on_rescue, STATE_QOS)
@@ -121,22 +121,15 @@ class FleetVizNode(Node):
         step = int(msg.step)
         if self.recorder.log_state(step, snapshots(msg), self._stamp(msg.header)):
             self.get_logger().debug(f"logged step {step}: {len(msg.robots)} robots")
-        # The sim takes robots back from a silent rescue planner (its rescue_timeout_s) by itself: no
-        # fleet/rescue message says so, the state does.  It decided on the state before.
-        rescued = any(r.planner == RESCUE for r in msg.robots)
-        if self._claim_open and self._was_rescued and not rescued:
-            self._claim_open = False
-            self.recorder.log_rescue(step - 1, [], "timeout: the sim took them back", stamp=self._stamp(msg.header))
-        self._was_rescued = rescued
+        self.rescue_lines.on_state(step, [r.robot_id for r in msg.robots if r.planner == RESCUE],
+                                   [r.robot_id for r in msg.robots], self._stamp(msg.header))
         # Moves for the next step that came before this state can be drawn now.
         if step + 1 in self._moves:
             self.recorder.log_moves(step + 1, self._moves[step + 1])
 
     def on_rescue(self, msg: FleetRescue) -> None:
-        # A text line on the timeline: when, for whom, and how long the plan is.
-        self._claim_open = bool(msg.robot_ids)
-        self.recorder.log_rescue(int(msg.step), list(msg.robot_ids), msg.reason, int(msg.planned_steps),
-                                 float(msg.runtime_s), self._stamp(msg.header))
+        self.rescue_lines.on_claim(RescueClaim(int(msg.step), tuple(msg.robot_ids), msg.reason,
+                                               int(msg.planned_steps), float(msg.runtime_s), self._stamp(msg.header)))
 
     def on_move(self, topic_robot_id: str, msg: GridMove) -> None:
         if msg.robot_id != topic_robot_id:
@@ -153,6 +146,7 @@ class FleetVizNode(Node):
 
     def on_exit(self) -> None:
         # No logging here: on SIGINT rclpy's context is already shut down.
+        self.rescue_lines.flush()
         self.recorder.close()
 
 

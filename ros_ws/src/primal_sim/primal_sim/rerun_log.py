@@ -2,7 +2,8 @@
 
 :class:`FleetRecorder` is what the ``fleet_viz`` node runs; the node only
 turns messages into calls, so a scripted run (``primal.fleet.FleetSim``, a
-planner's paths) and the tests drive this class directly.
+planner's paths) and the tests drive this class directly; :class:`RescueLines`
+makes its rescue lines from the fleet states and the rescue planner's claims.
 
 Everything spatial is drawn in the map image's pixel coordinates: the
 occupancy grid ``[y, x]`` is flipped once (``np.flipud``) so the map's highest
@@ -70,6 +71,11 @@ def colors(kinds: list[int], alpha: int = 255) -> np.ndarray:
     """RGBA of each robot kind.  Only the robots carry class ids: a class's label would be drawn on every shape."""
     return np.array([(*KIND_COLORS.get(k, KIND_COLORS[KIND_SIMULATED]), alpha) for k in kinds],
                     dtype=np.uint8).reshape(-1, 4)
+
+
+def _robot_list(ids: Sequence[str]) -> str:
+    """"2 robots: a, b" (a rescue line's robots)."""
+    return f"{len(ids)} robot{'' if len(ids) == 1 else 's'}: {', '.join(ids)}"
 
 
 def parse_fov(value: str) -> str | frozenset[str]:
@@ -335,19 +341,27 @@ class FleetRecorder:
                                                  colors=[MOVE_COLOR], radii=1.5 * LINE_RADIUS, draw_order=40.0))
         return len(origins)
 
-    def log_rescue(self, step: int, robot_ids: Sequence[str], reason: str, planned_steps: int = 0,
-                   runtime_s: float = 0.0, stamp: int | None = None) -> None:
-        """A rescue planner's claim (or hand-back, no robots) decided on ``step``: a line at ``/fleet/rescue``
-        and the count of robots under rescue at ``/metrics/under_rescue``."""
+    def log_rescue(self, step: int, robot_ids: Sequence[str], reason: str, planned_steps: int | None = None,
+                   runtime_s: float = 0.0, stamp: int | None = None, decided_step: int | None = None) -> None:
+        """A rescue's start (robots claimed) or end (none: handed back) on ``step``: a line at ``/fleet/rescue``
+        and the count of robots under rescue at ``/metrics/under_rescue``.  ``planned_steps`` (with
+        ``runtime_s``) and ``decided_step`` are the claim's, when known."""
         self._set_time(step, stamp)
         ids = list(robot_ids)
         if ids:
-            text = (f"rescue ({reason}) at step {step}: {planned_steps} planned steps in {runtime_s:.3f} s "
-                    f"for {len(ids)} robots: {', '.join(ids)}")
+            plan = "" if planned_steps is None else f": {planned_steps} planned steps in {runtime_s:.3f} s"
+            text = f"rescue ({reason}) at step {step}{plan} for {_robot_list(ids)}"
         else:
             text = f"rescue ended ({reason}) at step {step}: robots handed back"
+        if decided_step is not None:
+            text += f" (decided on state {decided_step})"
         self.rec.log("/fleet/rescue", rr.TextLog(text, level=rr.TextLogLevel.WARN if ids else rr.TextLogLevel.INFO))
         self.log_metrics(step, stamp, under_rescue=len(ids))
+
+    def log_rescue_detail(self, step: int, text: str, stamp: int | None = None) -> None:
+        """A line at ``/fleet/rescue/detail``: what a rescue claim says that no ``/fleet/rescue`` line could."""
+        self._set_time(step, stamp)
+        self.rec.log("/fleet/rescue/detail", rr.TextLog(text, level=rr.TextLogLevel.DEBUG))
 
     def log_metrics(self, step: int, stamp: int | None = None, **scalars: float | None) -> None:
         """Scalars at ``/metrics/<name>`` on ``step``; a None value is left out."""
@@ -372,3 +386,105 @@ class FleetRecorder:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+@dataclass(frozen=True)
+class RescueClaim:
+    """A rescue planner's claim (``primal_msgs/FleetRescue``): ``robot_ids`` empty is a hand-back."""
+
+    step: int  # the state it was decided on
+    robot_ids: tuple[str, ...]
+    reason: str
+    planned_steps: int = 0
+    runtime_s: float = 0.0
+    stamp: int | None = None
+
+    def describe(self) -> str:
+        if not self.robot_ids:
+            return f"hand-back ({self.reason}) decided on state {self.step}"
+        return (f"claim ({self.reason}) decided on state {self.step}: {self.planned_steps} planned steps in "
+                f"{self.runtime_s:.3f} s for {_robot_list(self.robot_ids)}")
+
+
+@dataclass(frozen=True)
+class _RescueChange:
+    step: int  # the first state that shows it
+    robots: frozenset[str]  # under rescue from then on
+    stamp: int | None
+
+
+class RescueLines:
+    """The rescue lines of a :class:`FleetRecorder`: one per change of the robots under rescue, learnt from the states.
+
+    Every state says who is under rescue (planner ``"rescue"``), so the
+    states make the lines; the claims, which a viewer can miss (volatile, from
+    a rescue planner that may have restarted and not matched it yet), only add
+    their reason, plan length and LaCAM time.  A change is held until its
+    claim arrives or the next state does.  A claim that comes later than that,
+    or that changes nothing, becomes a line at ``/fleet/rescue/detail``; an
+    end with no claim is the sim's own hand-back (its ``rescue_timeout_s``).
+    Call :meth:`flush` before closing the recorder.
+    """
+
+    def __init__(self, recorder: FleetRecorder):
+        self.recorder = recorder
+        self._rescued: frozenset[str] = frozenset()
+        self._held: _RescueChange | None = None  # logged when its claim or the next state comes
+        self._unclaimed: _RescueChange | None = None  # the last change, if logged without its claim
+        self._claim: RescueClaim | None = None  # the last claim, until the next change
+
+    def on_state(self, step: int, rescued: Iterable[str], present: Iterable[str], stamp: int | None = None) -> None:
+        """State ``step``: the ids of its robots under rescue, and of all its robots."""
+        if self._held is not None:
+            self._log(self._held, None)
+        rescued = frozenset(rescued)
+        # A rescued robot that left the fleet is no change of the rescue.
+        changed = rescued != self._rescued & frozenset(present)
+        self._rescued = rescued
+        if not changed:
+            return
+        change = _RescueChange(int(step), rescued, stamp)
+        # The sim applies the last claim it got with the next step: a claim is for the next change or none.
+        claim, self._claim = self._claim, None
+        if claim is not None and self._matches(claim, change):
+            self._log(change, claim)
+            return
+        if claim is not None:
+            self._detail(claim.step, claim, "it changed nothing")
+        self._held = change
+
+    def on_claim(self, claim: RescueClaim) -> None:
+        if self._held is not None and self._matches(claim, self._held):
+            self._log(self._held, claim)
+        elif self._unclaimed is not None and self._matches(claim, self._unclaimed):
+            self._detail(self._unclaimed.step, claim, f"came after the line at step {self._unclaimed.step}")
+            self._unclaimed = None
+        else:
+            if self._claim is not None:
+                self._detail(self._claim.step, self._claim, f"replaced by the one decided on state {claim.step}")
+            self._claim = claim
+
+    def flush(self) -> None:
+        """Log what is held: a change whose claim has not come, a claim no change has followed."""
+        if self._held is not None:
+            self._log(self._held, None)
+        if self._claim is not None:
+            self._detail(self._claim.step, self._claim, "no change followed")
+            self._claim = None
+
+    @staticmethod
+    def _matches(claim: RescueClaim, change: _RescueChange) -> bool:
+        return frozenset(claim.robot_ids) == change.robots and claim.step < change.step
+
+    def _log(self, change: _RescueChange, claim: RescueClaim | None) -> None:
+        self._held = None
+        self._unclaimed = change if claim is None else None
+        if claim is None:
+            reason = "claim not seen" if change.robots else "the sim took them back"
+            self.recorder.log_rescue(change.step, sorted(change.robots), reason, stamp=change.stamp)
+        else:
+            self.recorder.log_rescue(change.step, sorted(change.robots), claim.reason, claim.planned_steps,
+                                     claim.runtime_s, change.stamp, claim.step)
+
+    def _detail(self, step: int, claim: RescueClaim, note: str) -> None:
+        self.recorder.log_rescue_detail(step, f"{claim.describe()}: {note}", claim.stamp)

@@ -84,6 +84,8 @@ PARAMETERS = {
     "step_timeout_s": (1.0, "longest wait for the robots' moves of a step; a missing move is STAY"),
     "step_period_s": (0.0, "shortest time between two steps"),
     "wait_for_planners_s": (30.0, "longest wait for every robot's first move (before step 1)"),
+    "wait_for_subscribers": ("", "comma-separated node names (e.g. fleet_viz) that step 1 waits for on fleet/state, "
+                             "as long as wait_for_planners_s allows, so that a recording starts at state 0"),
     "max_steps": (256, "end the episode after this many steps"),
     "stop_when_solved": (True, "end the episode when every robot is on its goal"),
     "exit_when_done": (True, "exit the process once the episode ended"),
@@ -148,6 +150,7 @@ class SimNode(Node):
         self._pending: dict[str, int] = {}
         self._reports: dict[str, RobotState] = {}
         self._physical_deadline = 0.0
+        self._subscribers_matched = False
         for s, source in specs:
             try:
                 kind = KIND_PHYSICAL if s.robot_id in self._physical_ids else s.kind
@@ -308,6 +311,21 @@ class SimNode(Node):
     def _bridges_missing(self) -> bool:
         return any(rid in self.sim.robots and rid not in self._report_at for rid in self._physical_ids)
 
+    def _awaiting_subscribers(self) -> bool:
+        """Whether a node of ``wait_for_subscribers`` is not matched on fleet/state yet; once all are, state 0
+        goes out once more, ahead of state 1 on the same reliable publisher, so they have every state."""
+        if self._subscribers_matched:
+            return False
+        wanted = {n.strip() for n in self.params["wait_for_subscribers"].split(",") if n.strip()}
+        infos = self.get_subscriptions_info_by_topic(self.state_pub.topic_name)
+        # The graph names the nodes; the publisher's own match count says they are matched with it too.
+        if not wanted <= {i.node_name for i in infos} or self.state_pub.get_subscription_count() < len(infos):
+            return True
+        self._subscribers_matched = True
+        if wanted:
+            self._publish_state()
+        return False
+
     def on_rescue(self, msg: FleetRescue) -> None:
         """The rescue planner takes robots over or hands them back (applied with the next step)."""
         if self.done_reason is not None:
@@ -362,7 +380,8 @@ class SimNode(Node):
         if self._step_unpublished:
             self._end_step()
             return
-        missing = self.sim.missing_count() or (self.sim.step == self._first_step and self._bridges_missing())
+        missing = self.sim.missing_count() or (self.sim.step == self._first_step
+                                               and (self._bridges_missing() or self._awaiting_subscribers()))
         silent = self._rescue_silent(now)
         # A silent rescue planner's robots send nothing: waiting for them alone until the deadline gains nothing.
         hurry = silent and set(self.sim.waiting_for()) <= self.sim.rescued
