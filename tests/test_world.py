@@ -149,20 +149,10 @@ def test_blocking_label_corridor_and_detour():
     assert w.blocking_labels().tolist() == [False, False]
 
 
-@pytest.mark.parametrize("wall_search_cells", [0, 128, 10**9])  # regions only, both, two-sided search only
-def test_blocking_judge_matches_the_definition_on_crowded_random_worlds(monkeypatch, wall_search_cells):
-    """The judge's shortcuts (distance bound, walled-in sides, regions) against the paper's definition, pair by pair."""
-    import primal.blocking
-    from primal.blocking import MARGIN, BlockingJudge
-
-    monkeypatch.setattr(primal.blocking, "WALL_SEARCH_CELLS", wall_search_cells)
+def test_blocking_judge_matches_the_definition_on_crowded_random_worlds():
+    """The judge's shortcuts (distance bound, region labels) against the paper's definition, agent by agent."""
+    from primal.blocking import BlockingJudge, blocking_by_definition
     from primal.instances import random_instance
-    from primal.planners.astar import astar
-
-    def length(grid, positions, goals, j, skip):
-        blocked = [tuple(p) for k, p in enumerate(positions) if k not in (j, skip)]
-        path = astar(grid, tuple(positions[j]), tuple(goals[j]), blocked)
-        return None if path is None else len(path) - 1
 
     rng = np.random.default_rng(7)
     checked = blocking = 0
@@ -174,17 +164,10 @@ def test_blocking_judge_matches_the_definition_on_crowded_random_worlds(monkeypa
         keep = [k for k in range(agents) if k % 2 == 0 or inst.starts[k] not in resting]
         starts = [inst.goals[k] if k % 2 == 0 else inst.starts[k] for k in keep]
         w = GridWorld(inst.grid, starts, [inst.goals[k] for k in keep], blocking=BlockingJudge(inst.grid))
-        n = len(keep)
         got = w.blocking_labels()
         for i in np.nonzero(w.on_goal())[0]:
-            expected = False
-            for j in range(n):
-                if j == i or tuple(w.positions[j]) == tuple(w.goals[j]):
-                    continue
-                base, without = (length(inst.grid, w.positions, w.goals, j, skip) for skip in (None, i))
-                if without is not None and (base is None or base - without > MARGIN):
-                    expected = True
-            assert got[i] == expected, (size, density, n, int(i))
+            expected = blocking_by_definition(w, int(i))
+            assert got[i] == expected, (size, density, agents, int(i))
             checked += 1
             blocking += expected
     assert checked > 200 and blocking > 10  # the crowds really exercise both answers

@@ -8,24 +8,19 @@ every other agent's current cell as an obstacle.
 Only a path through ``i``'s cell can get shorter when ``i`` is removed, so the
 static distance through that cell bounds the gain from below and most pairs
 are settled without a second search.  A* on an unreachable goal searches the
-whole world before it gives up, so reachability is settled first, and without
-A*: the goal is usually walled in by a few agents, and a small search from
-both ends proves it at the cost of the walled-in side (removing ``i`` can then
-only help if ``i``'s cell borders that side); when both sides are large, one
-labelling of the free regions around the agents answers every pair.
+whole world before it gives up, and unreachable goals are common in crowds; so
+one labelling of the free regions around the agents per state settles every
+"can j reach its goal (with i removed)?" first, and A* only measures paths
+that exist.
 """
 
 from __future__ import annotations
-
-from collections import deque
 
 import numpy as np
 
 from .planners.astar import INF, astar, distance_cache
 
 MARGIN = 10
-# Cells the two-sided search may visit before leaving the question to A*.
-WALL_SEARCH_CELLS = 128
 
 
 class BlockingJudge:
@@ -36,41 +31,14 @@ class BlockingJudge:
         self.grid = self.cache.grid
         self.margin = margin
         self._state_key: bytes | None = None
-        # Per agent j, for the current state: its path length, or
-        # the cells of the walled-in side that proves there is none (None: no such side found).
-        self._base: dict[int, int | frozenset | None] = {}
+        # Per agent j, for the current state: its path length around the other agents, or None.
+        self._base: dict[int, int | None] = {}
         self._labels: list[int] | None = None
 
     def _path_length(self, positions: np.ndarray, j: int, skip: int | None) -> int | None:
         blocked = [(int(x), int(y)) for k, (x, y) in enumerate(positions) if k != j and k != skip]
         path = astar(self.grid, tuple(positions[j]), tuple(self._goals[j]), blocked, self.cache)
         return None if path is None else len(path) - 1
-
-    def _walled_in(self, j: int, open_cell: int = -1) -> frozenset | bool | None:
-        """The cells of a side (grown from j's cell or its goal) that the other agents wall in,
-        ``open_cell`` counting as free; True when the two sides meet, None when neither ran out
-        within the search's budget."""
-        s, g = self._cells[j], self._goal_cells[j]
-        occupied = self._occupied
-        if g in occupied and g != open_cell:
-            return frozenset()
-        nbrs = self.cache.nbrs
-        seen = ({s}, {g})
-        todo = (deque([s]), deque([g]))
-        while todo[0] and todo[1] and len(seen[0]) + len(seen[1]) <= WALL_SEARCH_CELLS:
-            side = 0 if len(todo[0]) <= len(todo[1]) else 1
-            mine, other = seen[side], seen[1 - side]
-            for n in nbrs[todo[side].popleft()]:
-                # j's own cell is never an obstacle to j.
-                if n in mine or (n in occupied and n != open_cell and n != s):
-                    continue
-                if n in other:
-                    return True
-                mine.add(n)
-                todo[side].append(n)
-        if todo[0] and todo[1]:
-            return None
-        return frozenset(seen[0] if not todo[0] else seen[1])
 
     def _regions(self) -> list[int]:
         """Region label of every flat cell that is free and holds no agent (-1 elsewhere), for this state."""
@@ -107,13 +75,6 @@ class BlockingJudge:
         near_open = {labels[n] for n in nbrs[open_cell]}
         return target in near_open and (s in nbrs[open_cell] or bool((near_start & near_open) - {-1}))
 
-    def _reaches(self, j: int, open_cell: int = -1) -> frozenset | bool | None:
-        """True if j reaches its goal, else the walled-in side that proves it cannot, or None."""
-        walled = self._walled_in(j, open_cell)
-        if walled is None:
-            return True if self._connected(j, open_cell) else None
-        return walled
-
     def __call__(self, world, i: int) -> bool:
         positions, goals = world.positions, world.goals
         c = self.cache
@@ -134,16 +95,31 @@ class BlockingJudge:
             if through >= INF:
                 continue  # no path of j can use i's cell
             if j not in self._base:
-                reaches = self._reaches(j)
-                self._base[j] = self._path_length(positions, j, None) if reaches is True else reaches
+                self._base[j] = self._path_length(positions, j, None) if self._connected(j) else None
             base = self._base[j]
-            if isinstance(base, int):
-                if base - through > self.margin and base - self._path_length(positions, j, i) > self.margin:
+            if base is None:
+                # j cannot reach its goal now: i blocks it if removing i opens a way.
+                if self._connected(j, open_cell=here):
                     return True
-                continue
-            # j cannot reach its goal now: i blocks it if removing i opens a way.
-            if isinstance(base, frozenset) and not any(n in base for n in c.nbrs[here]):
-                continue
-            if self._reaches(j, open_cell=here) is True:
+            elif base - through > self.margin and base - self._path_length(positions, j, i) > self.margin:
                 return True
         return False
+
+
+def blocking_by_definition(world, i: int, margin: int = MARGIN) -> bool:
+    """The paper's definition, literally: two A* searches per other agent, no shortcut (the reference
+    :class:`BlockingJudge` is checked and timed against)."""
+    positions, goals = world.positions, world.goals
+
+    def length(j: int, skip: int | None) -> int | None:
+        blocked = [tuple(p) for k, p in enumerate(positions) if k not in (j, skip)]
+        path = astar(world.grid, tuple(positions[j]), tuple(goals[j]), blocked)
+        return None if path is None else len(path) - 1
+
+    for j in range(len(positions)):
+        if j == i or tuple(positions[j]) == tuple(goals[j]):
+            continue
+        base, without = length(j, None), length(j, i)
+        if without is not None and (base is None or base - without > margin):
+            return True
+    return False
