@@ -21,6 +21,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     from . import evaluate, solve
     from .training import command as train
+    from .training import rerun_curves
 
     parser = _Parser(prog="primal", description="PRIMAL fleet: plan, train and evaluate multi-agent paths.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -32,6 +33,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train (or resume training) the PRIMAL policy from a config file")
     train.add_arguments(p)
     p.set_defaults(run=train.run)
+
+    p = sub.add_parser("curves", help="training runs' curves, evaluations and network health in Rerun, runs overlaid")
+    rerun_curves.add_arguments(p)
+    p.set_defaults(run=rerun_curves.run)
 
     p = sub.add_parser("eval", help="the paper's evaluation study: success rates of PRIMAL and the planners per world cell")
     evaluate.add_arguments(p)

@@ -19,7 +19,6 @@ given, ``ros_time`` (nanoseconds since the epoch, the messages' header stamps).
 from __future__ import annotations
 
 import os
-import socket
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -32,9 +31,9 @@ from primal.errors import InputError
 from primal.fleet import KIND_NAMES, KIND_PHYSICAL, KIND_SIMULATED
 from primal.grid import DELTAS, STAY, Cell
 from primal.observation import FOV
+from primal.rerun_sink import DEFAULT_PORT, open_recording
 
 APPLICATION_ID = "primal_fleet"
-DEFAULT_PORT = 9876
 
 # Grey levels of OccupancyGrid values: 0 free, 100 occupied, in between scaled, the rest unknown.
 FREE_SHADE, OCCUPIED_SHADE, UNKNOWN_SHADE = 250, 40, 160
@@ -121,17 +120,6 @@ def default_blueprint(map_size: tuple[int, int] | None = None) -> rrb.Blueprint:
     )
 
 
-def _check_port_free(port: int) -> None:
-    # Rerun's server only logs a failed bind and drops the data: say so up front instead.
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        # As servers bind: only a live listener makes the port busy, not closed connections.
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("0.0.0.0", port))
-        except OSError as e:
-            raise InputError("port", f"cannot serve on port {port}: {e.strerror}") from None
-
-
 class FleetRecorder:
     """Logs a fleet to one Rerun recording and its sinks (an .rrd file, a spawned viewer, a gRPC server).
 
@@ -148,36 +136,13 @@ class FleetRecorder:
                  connect_url: str = "", port: int = DEFAULT_PORT, fov: str = "", trail_length: int = 10,
                  application_id: str = APPLICATION_ID, recording_id: str | None = None,
                  recording_name: str = ""):
-        if not (rrd_path or spawn or serve or connect_url):
-            raise InputError("fleet_viz", "no sink: give an .rrd path, spawn, serve or a connect url")
-        if spawn and serve:
-            raise InputError("fleet_viz", "spawn and serve both host a gRPC server on the port: choose one "
-                                          "(a spawned viewer can be reached at rerun+http://HOST:PORT/proxy too)")
-        if not 0 < port < 65536:
-            raise InputError("port", f"must be in 1..65535, got {port}")
         if trail_length < 0:
             raise InputError("trail_length", f"must be >= 0, got {trail_length}")
         self.fov = parse_fov(fov)
         self.trail_length = trail_length
-        self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
-        sinks = []
-        if rrd_path:
-            rrd_path = os.fspath(rrd_path)
-            parent = os.path.dirname(os.path.abspath(rrd_path))
-            if not os.path.isdir(parent):
-                raise InputError("rrd_path", f"folder {parent} does not exist")
-            sinks.append(rr.FileSink(rrd_path))
-        if serve:
-            _check_port_free(port)
-            sinks.append(rr.GrpcServerSink(port=port))
-        if spawn:
-            rr.spawn(port=port, connect=False, recording=self.rec)
-            sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
-        if connect_url:
-            sinks.append(rr.GrpcSink(connect_url))
-        self.rec.set_sinks(*sinks, default_blueprint=default_blueprint())
-        if recording_name:
-            self.rec.send_recording_name(recording_name)
+        self.rec = open_recording(application_id, rrd_path, spawn=spawn, serve=serve, connect_url=connect_url,
+                                  port=port, recording_id=recording_id, recording_name=recording_name,
+                                  blueprint=default_blueprint(), who="fleet_viz")
         self._log_static_context()
 
         self.height: int | None = None
