@@ -107,6 +107,24 @@ def test_runner_keeps_state_per_robot_and_sampling_is_per_robot_step():
     assert not np.allclose(later, fresh)
 
 
+def test_sampling_temperature_sharpens_the_distribution_and_comes_with_the_model(tmp_path):
+    torch.manual_seed(5)
+    net = PrimalNet(SMALL)
+    rng = np.random.default_rng(1)
+    maps, vecs = rng.random((3, 4, 10, 10)).astype(np.float32), rng.random((3, 3)).astype(np.float32)
+    _, full = PolicyRunner(net, mode="sample").decide([0, 1, 2], maps, vecs)
+    _, sharp = PolicyRunner(net, mode="sample", temperature=0.5).decide([0, 1, 2], maps, vecs)
+    np.testing.assert_allclose(sharp, full**2 / (full**2).sum(axis=1, keepdims=True), rtol=1e-4, atol=1e-6)
+    # Greedy decisions and their probabilities are the network's own, whatever the temperature.
+    _, greedy = PolicyRunner(net, mode="greedy", temperature=0.5).decide([0, 1, 2], maps, vecs)
+    np.testing.assert_allclose(greedy, full, rtol=1e-5, atol=1e-7)
+    save_model(tmp_path / "m.safetensors", net, {"decision_mode": "sample", "temperature": 0.5})
+    assert PolicyRunner.from_file(tmp_path / "m.safetensors").temperature == 0.5
+    assert PolicyRunner.from_file(tmp_path / "m.safetensors", temperature=1.0).temperature == 1.0
+    with pytest.raises(ValueError, match="temperature"):
+        PolicyRunner(net, mode="sample", temperature=0.0)
+
+
 def test_episode_paths_follow_the_rules():
     inst = random_instance(np.random.default_rng(3), 10, 0.2, 4)
     runner = PolicyRunner(PrimalNet(SMALL), mode="sample", seed=0)

@@ -76,12 +76,18 @@ class PlannerSpec:
         if base in ("primal", "primal-sample"):
             from .policy.rollout import ACTION_FILTERS, DECISION_MODES, PolicyRunner
 
-            # primal[:MODE[:FILTER]]: the model's defaults unless named; primal-sample = primal:sample.
-            mode, _, action_filter = arg.partition(":")
+            # primal[:MODE[:FILTER[:TEMPERATURE]]]: the model's defaults unless named; primal-sample = primal:sample.
+            mode, _, rest = arg.partition(":")
+            action_filter, _, temperature = rest.partition(":")
             mode = mode or ("sample" if base == "primal-sample" else None)
+            usage = f"{name!r}: use primal[:{'|'.join(DECISION_MODES)}[:{'|'.join(ACTION_FILTERS)}[:TEMPERATURE]]]"
             if (mode and mode not in DECISION_MODES) or (action_filter and action_filter not in ACTION_FILTERS):
-                raise InputError("--planners", f"{name!r}: use primal[:{'|'.join(DECISION_MODES)}[:{'|'.join(ACTION_FILTERS)}]]")
-            self.runner = PolicyRunner.from_file(model, mode=mode, seed=seed, action_filter=action_filter or None)
+                raise InputError("--planners", usage)
+            try:
+                self.runner = PolicyRunner.from_file(model, mode=mode, seed=seed, action_filter=action_filter or None,
+                                                     temperature=float(temperature) if temperature else None)
+            except ValueError as e:
+                raise InputError("--planners", f"{usage} ({e})") from None
         elif base == "odrm":
             try:
                 self.epsilon = float(arg or 1.0)

@@ -51,18 +51,25 @@ class PolicyRunner:
     """A loaded network plus the recurrent state of every agent it decides for.
 
     ``mode`` "greedy" takes the most likely action (the paper's test rule);
-    "sample" draws from the policy's distribution.  ``blocked`` False keeps
+    "sample" draws from the policy's distribution, sharpened by ``temperature``
+    below 1 (probabilities raised to ``1 / temperature``; None: the model's,
+    else 1): a full-temperature draw is a random walk that drifts to the goal
+    too slowly across big worlds, the argmax deadlocks in crowds.  ``blocked`` False keeps
     every batch on the plain convolution path (the reference the tests compare with).
     """
 
     def __init__(self, net: PrimalNet, meta: dict | None = None, mode: str = "greedy", seed: int | None = None,
-                 action_filter: str | None = None, blocked: bool | None = None):
+                 action_filter: str | None = None, blocked: bool | None = None, temperature: float | None = None):
         if mode not in DECISION_MODES:
             raise ValueError(f"decision mode {mode!r} is not one of {DECISION_MODES}")
         action_filter = action_filter or (meta or {}).get("action_filter", "none")
         if action_filter not in ACTION_FILTERS:
             raise ValueError(f"action filter {action_filter!r} is not one of {ACTION_FILTERS}")
         self.action_filter = action_filter
+        temperature = float((meta or {}).get("temperature", 1.0) if temperature is None else temperature)
+        if not 0 < temperature <= 1:
+            raise ValueError(f"temperature must be in (0, 1], got {temperature}")
+        self.temperature = temperature
         self.net = net.eval()
         self.meta = meta or {}
         self.mode = mode
@@ -76,10 +83,11 @@ class PolicyRunner:
         self._state: dict[Hashable, tuple[torch.Tensor, torch.Tensor, int]] = {}
 
     @classmethod
-    def from_file(cls, path=None, mode: str | None = None, seed: int | None = None, action_filter: str | None = None) -> "PolicyRunner":
-        """Load a model file; ``mode``/``action_filter`` None take what the model was shipped with."""
+    def from_file(cls, path=None, mode: str | None = None, seed: int | None = None, action_filter: str | None = None,
+                  temperature: float | None = None) -> "PolicyRunner":
+        """Load a model file; ``mode``/``action_filter``/``temperature`` None take what the model was shipped with."""
         net, meta = load_model(path)
-        return cls(net, meta, mode or meta.get("decision_mode", "greedy"), seed, action_filter)
+        return cls(net, meta, mode or meta.get("decision_mode", "greedy"), seed, action_filter, temperature=temperature)
 
     def observation_builder(self, grid: np.ndarray) -> ObservationBuilder:
         return ObservationBuilder(grid, fov=self.net.config.fov, distance_cap=self.distance_cap)
@@ -127,6 +135,8 @@ class PolicyRunner:
         blocked = self.blocked and n >= BLOCKED_MIN_BATCH
         logits, _, _, (h, c) = self.net(torch.from_numpy(maps), torch.from_numpy(vectors), self._gather(keys), blocked=blocked)
         self._state.update(zip(keys, ((h, c, i) for i in range(n))))
+        if self.mode == "sample" and self.temperature != 1.0:
+            logits = logits / self.temperature
         probs = torch.softmax(logits, dim=1).numpy().astype(np.float32)
         if self.action_filter == "valid" and valid is not None:
             probs = probs * valid
