@@ -196,7 +196,9 @@ def test_velocity_commands_drive_an_emulated_agv_onto_the_next_cells(ros_node, r
     wait_until(lambda: 0 in states, "state 0", executor=ros_executor, processes=procs, timeout=30)
     for step, x in ((1, 2), (2, 3)):
         move_pub.publish(GridMove(robot_id="v", step=step, action=EAST, source="test"))
-        wait_until(lambda: step in states, f"state {step}", executor=ros_executor, processes=procs, timeout=30)
+        # Step 2 solves the scene: the sim may exit before its last state reaches this node.
+        alive = procs if step == 1 else procs[1:]
+        wait_until(lambda: step in states, f"state {step}", executor=ros_executor, processes=alive, timeout=30)
         (v,) = states[step].robots
         assert (v.cell.x, v.cell.y, v.last_move_failed) == (x, 1, False), v
     wait_until(lambda: procs[0].returncode is not None, "the sim to end (solved)", timeout=15)
