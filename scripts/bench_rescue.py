@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from primal.instances import Instance, place_agents, random_instance
+from primal.instances import Instance, maze_grid, place_agents, random_instance, warehouse_grid
 from primal.planners import lacam, odrm
 from primal.plans import sum_of_costs, validate_plan
 from primal.policy.rollout import PolicyRunner, paper_step_cap, run_episode
@@ -50,75 +50,6 @@ DEFAULT_CELLS = "10/0.3/8,16;20/0.3/16,32;40/0.1/64,128;random:32/32,64;maze:32/
 QUICK_CELLS = "10/0.3/8;20/0.3/16;40/0.1/64;random:32/32;maze:32/16;warehouse:48/32"
 POGEMA_RANDOM_DENSITY = 0.2
 KINDS = ("paper", "random", "maze", "warehouse")
-
-
-# -- map generators ---------------------------------------------------------------
-
-
-def maze_grid(rng: np.random.Generator, side: int, corridor: int = 1, loops: float = 0.15) -> np.ndarray:
-    """A ``side`` x ``side`` maze: corridors ``corridor`` wide between 1-wide walls, carved by a
-    randomized depth-first search (a spanning tree of the room lattice), then a fraction
-    ``loops`` of the remaining inner walls between rooms knocked out so that there are cycles."""
-    pitch = corridor + 1
-    rooms = (side - 1) // pitch
-    grid = np.ones((side, side), dtype=bool)
-
-    def room_slice(r, c):
-        y, x = 1 + r * pitch, 1 + c * pitch
-        return slice(y, y + corridor), slice(x, x + corridor)
-
-    def open_wall(r, c, dr, dc):
-        ys, xs = room_slice(r, c)
-        if dr:  # wall row between (r, c) and (r + dr, c)
-            y = ys.stop if dr > 0 else ys.start - 1
-            grid[y, xs] = False
-        else:
-            x = xs.stop if dc > 0 else xs.start - 1
-            grid[ys, x] = False
-
-    for r in range(rooms):
-        for c in range(rooms):
-            grid[room_slice(r, c)] = False
-    seen = np.zeros((rooms, rooms), dtype=bool)
-    stack = [(int(rng.integers(rooms)), int(rng.integers(rooms)))]
-    seen[stack[0]] = True
-    walls = []
-    while stack:
-        r, c = stack[-1]
-        options = [(dr, dc) for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1))
-                   if 0 <= r + dr < rooms and 0 <= c + dc < rooms and not seen[r + dr, c + dc]]
-        if not options:
-            stack.pop()
-            continue
-        dr, dc = options[int(rng.integers(len(options)))]
-        open_wall(r, c, dr, dc)
-        seen[r + dr, c + dc] = True
-        stack.append((r + dr, c + dc))
-    for r in range(rooms):
-        for c in range(rooms):
-            for dr, dc in ((1, 0), (0, 1)):
-                if r + dr < rooms and c + dc < rooms:
-                    walls.append((r, c, dr, dc))
-    for k in rng.permutation(len(walls))[: int(loops * len(walls))]:
-        open_wall(*walls[k])
-    return grid
-
-
-def warehouse_grid(side: int, shelf: tuple[int, int] = (2, 6), aisle: int = 1, margin: int = 3) -> np.ndarray:
-    """A ``side`` x ``side`` warehouse: shelf blocks (``shelf`` = rows x columns) in a centred
-    lattice separated by ``aisle``-wide aisles, inside a free ``margin`` all round (the
-    stations' area).  The layout is fixed; seeds vary the agents."""
-    grid = np.zeros((side, side), dtype=bool)
-    starts = []
-    for size in shelf:
-        count = (side - 2 * margin + aisle) // (size + aisle)
-        extent = count * (size + aisle) - aisle
-        starts.append([(side - extent) // 2 + k * (size + aisle) for k in range(count)])
-    h, w = shelf
-    for y in starts[0]:
-        for x in starts[1]:
-            grid[y : y + h, x : x + w] = True
-    return grid
 
 
 def map_instance(rng: np.random.Generator, kind: str, side: int, agents: int) -> Instance:

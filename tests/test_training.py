@@ -111,6 +111,33 @@ def test_team_sizes_drawn_log_uniformly_within_the_free_space_cap():
     assert 0.25 < small < 0.6  # log-uniform: 4-12 drawn about as often as 12-48 (a uniform draw: 0.2)
 
 
+
+def test_map_kinds_mix_mazes_and_warehouses_into_the_worlds():
+    from primal.errors import InputError
+    from primal.instances import TrainingDistribution, connected_components
+    from primal.training.config import TrainConfig
+
+    dist = TrainingDistribution(sizes=(20, 40), size_weights=(1.0, 1.0), num_agents=(4, 24), team_share_max=0.15,
+                                map_kinds=("random", "maze", "warehouse"), map_kind_weights=(1.0, 1.0, 1.0))
+    rng = np.random.default_rng(1)
+    mazes = warehouses = 0
+    for _ in range(60):
+        inst = dist.sample(rng)
+        labels = connected_components(inst.grid)
+        assert all(labels[s[::-1]] == labels[g[::-1]] >= 0 for s, g in zip(inst.starts, inst.goals))  # cells are (x, y)
+        grid = inst.grid
+        # A maze has walls all round, a warehouse a free margin with shelves inside; random
+        # worlds of these sides (density up to 0.5) almost never look like either.
+        if grid[0].all() and grid[-1].all() and grid[:, 0].all() and grid[:, -1].all():
+            mazes += 1
+        elif not (grid[0].any() or grid[-1].any() or grid[:, 0].any() or grid[:, -1].any()) and grid.any():
+            warehouses += 1
+    assert 10 <= mazes <= 30 and 10 <= warehouses <= 30
+    with pytest.raises(InputError, match="map_kinds"):
+        TrainConfig.from_dict({"map_kinds": ["random", "forest"], "map_kind_weights": [1.0, 1.0]})
+    with pytest.raises(InputError, match="map_kind_weights"):
+        TrainConfig.from_dict({"map_kinds": ["random", "maze"]})
+
 def test_conv_activity_finds_a_dead_layer():
     import torch
 

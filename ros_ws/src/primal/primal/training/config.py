@@ -9,6 +9,7 @@ from dataclasses import asdict, dataclass, field, fields
 import yaml
 
 from ..errors import InputError
+from ..instances import MAP_KINDS
 from ..policy.network import NetConfig
 
 
@@ -53,6 +54,10 @@ class TrainConfig:
     """Relative probabilities of the sides (the paper: 10-worlds twice as likely)."""
     density_mode: float = 0.33
     """Peak of the triangular obstacle-density distribution on [0, 0.5]."""
+    map_kinds: list[str] = field(default_factory=lambda: ["random"])
+    """World kinds to draw from: random (the paper's), maze, warehouse (layouts drawn too)."""
+    map_kind_weights: list[float] = field(default_factory=lambda: [1.0])
+    """Relative probabilities of the world kinds."""
     imitation_probability: float = 0.5
     """Probability that a round is an imitation (expert demonstration) round."""
     imitation_batch: int = 0
@@ -154,6 +159,10 @@ class TrainConfig:
              or isinstance(self.num_agents, list) and len(self.num_agents) == 2 and 1 <= self.num_agents[0] <= self.num_agents[1],
              "num_agents must be a positive number or a [min, max] range"),
             (self.team_share_max is None or 0 < self.team_share_max <= 1, "team_share_max must be in (0, 1]"),
+            (set(self.map_kinds) <= set(MAP_KINDS) and len(self.map_kinds) >= 1,
+             f"map_kinds must be a non-empty list of {list(MAP_KINDS)}, got {self.map_kinds}"),
+            (len(self.map_kinds) == len(self.map_kind_weights) and all(w >= 0 for w in self.map_kind_weights)
+             and sum(self.map_kind_weights) > 0, "map_kind_weights must be one non-negative weight per map kind, not all 0"),
         ]
         for ok, message in checks:
             if not ok:

@@ -88,6 +88,8 @@ class Trainer:
             density_mode=config.density_mode,
             num_agents=config.num_agents if isinstance(config.num_agents, int) else tuple(config.num_agents),
             team_share_max=config.team_share_max,
+            map_kinds=tuple(config.map_kinds),
+            map_kind_weights=tuple(config.map_kind_weights),
         )
         self.demo_pool: list[Demo] = load_demo_dirs(config.demo_dirs)
         self.demo_uses = np.zeros(len(self.demo_pool), dtype=np.int64)
