@@ -125,6 +125,27 @@ def test_sampling_temperature_sharpens_the_distribution_and_comes_with_the_model
         PolicyRunner(net, mode="sample", temperature=0.0)
 
 
+
+def test_agents_alone_in_their_view_draw_at_their_own_temperature(tmp_path):
+    from primal.observation import AGENTS
+
+    torch.manual_seed(5)
+    net = PrimalNet(SMALL)
+    rng = np.random.default_rng(2)
+    maps, vecs = (rng.random((2, 4, 10, 10)) < 0.2).astype(np.float32), rng.random((2, 3)).astype(np.float32)
+    maps[0, AGENTS] = 0.0  # agent 0 sees nobody; agent 1 sees others
+    maps[1, AGENTS, 2, 3] = 1.0
+    _, full = PolicyRunner(net, mode="sample").decide([0, 1], maps, vecs)
+    _, mixed = PolicyRunner(net, mode="sample", temperature_alone=0.5).decide([0, 1], maps, vecs)
+    np.testing.assert_allclose(mixed[0], full[0] ** 2 / (full[0] ** 2).sum(), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(mixed[1], full[1], rtol=1e-5, atol=1e-7)
+    save_model(tmp_path / "m.safetensors", net, {"decision_mode": "sample", "temperature": 0.8, "temperature_alone": 0.3})
+    runner = PolicyRunner.from_file(tmp_path / "m.safetensors")
+    assert (runner.temperature, runner.temperature_alone) == (0.8, 0.3)
+    assert PolicyRunner(net, {"temperature": 0.8}).temperature_alone == 0.8  # none given: the crowd's
+    with pytest.raises(ValueError, match="temperature_alone"):
+        PolicyRunner(net, mode="sample", temperature_alone=1.5)
+
 def test_episode_paths_follow_the_rules():
     inst = random_instance(np.random.default_rng(3), 10, 0.2, 4)
     runner = PolicyRunner(PrimalNet(SMALL), mode="sample", seed=0)

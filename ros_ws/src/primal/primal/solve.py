@@ -3,13 +3,15 @@
     primal solve --map FILE.map --scen FILE.scen [--agents N]
                  --planner {cbs,odrm,lacam,primal,primal+rescue} [--epsilon E]
                  [--time-limit SECONDS] [--max-steps T] [--stall-steps S]
-                 [--model PATH] [--seed K] --out PLAN.json
+                 [--model PATH] [--decision-mode greedy|sample] [--seed K] --out PLAN.json
 
 PLAN.json holds ``planner``, ``solved``, ``reason`` (null, "timeout",
 "no_solution" or "max_steps"), ``runtime_s``, ``sum_of_costs`` and
 ``makespan`` (null unless solved) and ``paths``: one list of ``[x, y]`` cells
 per agent in MovingAI coordinates (y from the top line), timestep 0 at the
-start.  An unsolved run keeps what was executed or planned so far (possibly
+start.  The policy decides as the model was shipped (its decision mode,
+action filter and temperature) unless ``--decision-mode`` says otherwise.
+An unsolved run keeps what was executed or planned so far (possibly
 nothing).  Every solved plan passes :func:`primal.plans.validate_plan` before
 it is written.  The exit status is 0 whenever the planner ran, solved or not.
 
@@ -62,7 +64,7 @@ def _rollout(planner: str):
 def _primal(grid, starts, goals, args) -> PlanResult:
     """The learned policy, run in the test-mode world until all agents rest or ``--max-steps``."""
     rollout = _rollout("primal")
-    runner = rollout.PolicyRunner.from_file(args.model, mode="greedy", seed=args.seed)
+    runner = rollout.PolicyRunner.from_file(args.model, mode=args.decision_mode, seed=args.seed)
     cap = args.max_steps if args.max_steps is not None else rollout.paper_step_cap(max(grid.shape))
     ep = rollout.run_episode(runner, grid, starts, goals, cap, seed=args.seed)
     return PlanResult(ep.solved, None if ep.solved else "max_steps", ep.paths, ep.runtime_s, ep.steps)
@@ -71,7 +73,7 @@ def _primal(grid, starts, goals, args) -> PlanResult:
 def _primal_rescue(grid, starts, goals, args) -> tuple[PlanResult, dict]:
     """The learned policy, completed by LaCAM when it stalls (see :mod:`primal.rescue`)."""
     rollout = _rollout("primal+rescue")
-    runner = rollout.PolicyRunner.from_file(args.model, mode="greedy", seed=args.seed)
+    runner = rollout.PolicyRunner.from_file(args.model, mode=args.decision_mode, seed=args.seed)
     cap = args.max_steps if args.max_steps is not None else rollout.paper_step_cap(max(grid.shape))
     res = run_with_rescue(runner, grid, starts, goals, cap, seed=args.seed, stall_steps=args.stall_steps, time_limit=args.time_limit)
     extra = {"policy_step_share": res.policy_step_share, "rescues": res.rescues}
@@ -100,7 +102,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stall-steps", type=int, default=DEFAULT_STALL_STEPS,
                    help=f"primal+rescue: steps without a new agent on goal that start a rescue (default {DEFAULT_STALL_STEPS})")
     p.add_argument("--model", help="model file of the learned policy (default: the shipped model)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the policy's world (random action order)")
+    p.add_argument("--decision-mode", choices=("greedy", "sample"),
+                   help="how the policy picks its action (default: the model's; the shipped model samples)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the policy's world (random action order) and of sampled decisions")
     p.add_argument("--out", required=True, help="PLAN.json to write")
 
 
