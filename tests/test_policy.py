@@ -126,25 +126,26 @@ def test_sampling_temperature_sharpens_the_distribution_and_comes_with_the_model
 
 
 
-def test_agents_alone_in_their_view_draw_at_their_own_temperature(tmp_path):
-    from primal.observation import AGENTS
+def test_agents_with_a_clear_view_draw_at_their_own_temperature(tmp_path):
+    from primal.observation import AGENTS, OBSTACLES
 
     torch.manual_seed(5)
     net = PrimalNet(SMALL)
     rng = np.random.default_rng(2)
-    maps, vecs = (rng.random((2, 4, 10, 10)) < 0.2).astype(np.float32), rng.random((2, 3)).astype(np.float32)
-    maps[0, AGENTS] = 0.0  # agent 0 sees nobody; agent 1 sees others
-    maps[1, AGENTS, 2, 3] = 1.0
-    _, full = PolicyRunner(net, mode="sample").decide([0, 1], maps, vecs)
-    _, mixed = PolicyRunner(net, mode="sample", temperature_alone=0.5).decide([0, 1], maps, vecs)
+    maps, vecs = np.zeros((3, 4, 10, 10), dtype=np.float32), rng.random((3, 3)).astype(np.float32)
+    maps[:, 2, 7, 8] = 1.0  # every agent sees its goal; agent 0 nothing else (a clear view)
+    maps[1, AGENTS, 2, 3] = 1.0  # agent 1 sees another agent
+    maps[2, OBSTACLES, 0, :] = 1.0  # agent 2 sees a wall
+    _, full = PolicyRunner(net, mode="sample").decide([0, 1, 2], maps, vecs)
+    _, mixed = PolicyRunner(net, mode="sample", temperature_clear=0.5).decide([0, 1, 2], maps, vecs)
     np.testing.assert_allclose(mixed[0], full[0] ** 2 / (full[0] ** 2).sum(), rtol=1e-4, atol=1e-6)
-    np.testing.assert_allclose(mixed[1], full[1], rtol=1e-5, atol=1e-7)
-    save_model(tmp_path / "m.safetensors", net, {"decision_mode": "sample", "temperature": 0.8, "temperature_alone": 0.3})
+    np.testing.assert_allclose(mixed[1:], full[1:], rtol=1e-5, atol=1e-7)
+    save_model(tmp_path / "m.safetensors", net, {"decision_mode": "sample", "temperature": 0.8, "temperature_clear": 0.3})
     runner = PolicyRunner.from_file(tmp_path / "m.safetensors")
-    assert (runner.temperature, runner.temperature_alone) == (0.8, 0.3)
-    assert PolicyRunner(net, {"temperature": 0.8}).temperature_alone == 0.8  # none given: the crowd's
-    with pytest.raises(ValueError, match="temperature_alone"):
-        PolicyRunner(net, mode="sample", temperature_alone=1.5)
+    assert (runner.temperature, runner.temperature_clear) == (0.8, 0.3)
+    assert PolicyRunner(net, {"temperature": 0.8}).temperature_clear == 0.8  # none given: the general one
+    with pytest.raises(ValueError, match="temperature_clear"):
+        PolicyRunner(net, mode="sample", temperature_clear=1.5)
 
 def test_episode_paths_follow_the_rules():
     inst = random_instance(np.random.default_rng(3), 10, 0.2, 4)

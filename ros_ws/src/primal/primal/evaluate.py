@@ -66,7 +66,7 @@ def cell_instances(cell: Cell, count: int, seed: int):
 
 
 class PlannerSpec:
-    """A planner named on the command line: ``primal[:MODE[:FILTER[:T[:ALONE]]]]``, ``primal-sample``, ``cbs``, ``odrm:E``, ``lacam``, ``prioritized``."""
+    """A planner named on the command line: ``primal[:MODE[:FILTER[:T[:CLEAR]]]]``, ``primal-sample``, ``cbs``, ``odrm:E``, ``lacam``, ``prioritized``."""
 
     def __init__(self, name: str, model: str | None, time_limits: dict[str, float], seed: int):
         self.name = name
@@ -76,19 +76,19 @@ class PlannerSpec:
         if base in ("primal", "primal-sample"):
             from .policy.rollout import ACTION_FILTERS, DECISION_MODES, PolicyRunner
 
-            # primal[:MODE[:FILTER[:TEMPERATURE[:ALONE]]]]: the model's defaults unless named; primal-sample =
-            # primal:sample; ALONE is the temperature of agents that see no other agent.
+            # primal[:MODE[:FILTER[:TEMPERATURE[:CLEAR]]]]: the model's defaults unless named; primal-sample =
+            # primal:sample; CLEAR is the temperature of agents whose view is clear of agents and obstacles.
             mode, _, rest = arg.partition(":")
             action_filter, _, rest = rest.partition(":")
-            temperature, _, alone = rest.partition(":")
+            temperature, _, clear = rest.partition(":")
             mode = mode or ("sample" if base == "primal-sample" else None)
-            usage = f"{name!r}: use primal[:{'|'.join(DECISION_MODES)}[:{'|'.join(ACTION_FILTERS)}[:TEMPERATURE[:ALONE]]]]"
+            usage = f"{name!r}: use primal[:{'|'.join(DECISION_MODES)}[:{'|'.join(ACTION_FILTERS)}[:TEMPERATURE[:CLEAR]]]]"
             if (mode and mode not in DECISION_MODES) or (action_filter and action_filter not in ACTION_FILTERS):
                 raise InputError("--planners", usage)
             try:
                 self.runner = PolicyRunner.from_file(model, mode=mode, seed=seed, action_filter=action_filter or None,
                                                      temperature=float(temperature) if temperature else None,
-                                                     temperature_alone=float(alone) if alone else None)
+                                                     temperature_clear=float(clear) if clear else None)
             except ValueError as e:
                 raise InputError("--planners", f"{usage} ({e})") from None
         elif base == "odrm":
@@ -247,7 +247,7 @@ def plot_study(doc: dict, path: str | os.PathLike) -> None:
 
 def add_arguments(p) -> None:
     p.add_argument("--cells", default="quick", help="'quick' (CI subset), 'paper' (the whole study) or SIZE:DENSITY:N[,N...];... (default: quick)")
-    p.add_argument("--planners", default="primal,odrm:10", help="comma-separated: primal[:greedy|sample[:none|valid[:T[:ALONE]]]] (default: the model's decision mode, action filter and temperatures; ALONE: the temperature of agents that see no other agent), primal-sample, cbs, odrm:E, lacam, prioritized (default: primal,odrm:10)")
+    p.add_argument("--planners", default="primal,odrm:10", help="comma-separated: primal[:greedy|sample[:none|valid[:T[:CLEAR]]]] (default: the model's decision mode, action filter and temperatures; CLEAR: the temperature of agents whose view shows no agent and no obstacle), primal-sample, cbs, odrm:E, lacam, prioritized (default: primal,odrm:10)")
     p.add_argument("--instances", type=int, default=20, help="instances per cell (default 20)")
     p.add_argument("--model", help="model file (default: the shipped model)")
     p.add_argument("--seed", type=int, default=0, help="seed of the instances and of sampled decisions")

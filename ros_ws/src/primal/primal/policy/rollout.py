@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..grid import Cell
-from ..observation import AGENTS, ObservationBuilder
+from ..observation import AGENTS, OBSTACLES, ObservationBuilder
 from ..world import GridWorld, StepResult
 from .model_io import load_model
 from .network import PrimalNet
@@ -55,14 +55,16 @@ class PolicyRunner:
     below 1 (probabilities raised to ``1 / temperature``; None: the model's,
     else 1): a full-temperature draw is a random walk that drifts to the goal
     too slowly across big worlds, the argmax deadlocks in crowds.  So an agent
-    that sees no other agent in its field of view draws at
-    ``temperature_alone`` instead (None: the model's, else ``temperature``).  ``blocked`` False keeps
+    whose view is clear (no other agent, no obstacle, nothing outside the world
+    in its field of view), where the way to the goal is plain, draws at
+    ``temperature_clear`` instead (None: the model's, else ``temperature``).
+    ``blocked`` False keeps
     every batch on the plain convolution path (the reference the tests compare with).
     """
 
     def __init__(self, net: PrimalNet, meta: dict | None = None, mode: str = "greedy", seed: int | None = None,
                  action_filter: str | None = None, blocked: bool | None = None, temperature: float | None = None,
-                 temperature_alone: float | None = None):
+                 temperature_clear: float | None = None):
         if mode not in DECISION_MODES:
             raise ValueError(f"decision mode {mode!r} is not one of {DECISION_MODES}")
         action_filter = action_filter or (meta or {}).get("action_filter", "none")
@@ -70,12 +72,12 @@ class PolicyRunner:
             raise ValueError(f"action filter {action_filter!r} is not one of {ACTION_FILTERS}")
         self.action_filter = action_filter
         temperature = float((meta or {}).get("temperature", 1.0) if temperature is None else temperature)
-        alone = (meta or {}).get("temperature_alone", temperature) if temperature_alone is None else temperature_alone
-        for name, value in (("temperature", temperature), ("temperature_alone", alone)):
+        clear = (meta or {}).get("temperature_clear", temperature) if temperature_clear is None else temperature_clear
+        for name, value in (("temperature", temperature), ("temperature_clear", clear)):
             if not 0 < value <= 1:
                 raise ValueError(f"{name} must be in (0, 1], got {value}")
         self.temperature = temperature
-        self.temperature_alone = float(alone)
+        self.temperature_clear = float(clear)
         self.net = net.eval()
         self.meta = meta or {}
         self.mode = mode
@@ -90,11 +92,11 @@ class PolicyRunner:
 
     @classmethod
     def from_file(cls, path=None, mode: str | None = None, seed: int | None = None, action_filter: str | None = None,
-                  temperature: float | None = None, temperature_alone: float | None = None) -> "PolicyRunner":
+                  temperature: float | None = None, temperature_clear: float | None = None) -> "PolicyRunner":
         """Load a model file; ``mode``, ``action_filter`` and the temperatures None take what the model was shipped with."""
         net, meta = load_model(path)
         return cls(net, meta, mode or meta.get("decision_mode", "greedy"), seed, action_filter, temperature=temperature,
-                   temperature_alone=temperature_alone)
+                   temperature_clear=temperature_clear)
 
     def observation_builder(self, grid: np.ndarray) -> ObservationBuilder:
         return ObservationBuilder(grid, fov=self.net.config.fov, distance_cap=self.distance_cap)
@@ -142,9 +144,9 @@ class PolicyRunner:
         blocked = self.blocked and n >= BLOCKED_MIN_BATCH
         logits, _, _, (h, c) = self.net(torch.from_numpy(maps), torch.from_numpy(vectors), self._gather(keys), blocked=blocked)
         self._state.update(zip(keys, ((h, c, i) for i in range(n))))
-        if self.mode == "sample" and (self.temperature != 1.0 or self.temperature_alone != 1.0):
-            alone = ~maps[:, AGENTS].any(axis=(1, 2))
-            logits = logits / torch.from_numpy(np.where(alone, self.temperature_alone, self.temperature).astype(np.float32))[:, None]
+        if self.mode == "sample" and (self.temperature != 1.0 or self.temperature_clear != 1.0):
+            clear = ~maps[:, [OBSTACLES, AGENTS]].any(axis=(1, 2, 3))
+            logits = logits / torch.from_numpy(np.where(clear, self.temperature_clear, self.temperature).astype(np.float32))[:, None]
         probs = torch.softmax(logits, dim=1).numpy().astype(np.float32)
         if self.action_filter == "valid" and valid is not None:
             probs = probs * valid
