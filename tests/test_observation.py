@@ -1,10 +1,10 @@
-"""The 4-channel 10x10 observation and goal vector, checked cell by cell against hand-worked expectations."""
+"""The 4-channel 10x10 observation (and the optional path channel) and goal vector, checked cell by cell against hand-worked expectations."""
 
 import math
 
 import numpy as np
 
-from primal.observation import AGENTS, OBSTACLES, OTHER_GOALS, OWN_GOAL, ObservationBuilder
+from primal.observation import AGENTS, OBSTACLES, OTHER_GOALS, OWN_GOAL, PATH, ObservationBuilder
 
 
 def view_cells(maps, channel):
@@ -93,3 +93,26 @@ def test_batch_equals_one_by_one():
         m, v = b.build(pos, goals, agents=[i])
         np.testing.assert_array_equal(m[0], all_maps[i])
         np.testing.assert_array_equal(v[0], all_vec[i])
+
+
+def test_path_channel_shows_how_much_nearer_the_goal_each_cell_is():
+    # A wall along y = 5 from x = 0 to 8: the agent at (4, 4) reaches its goal (4, 6) round the
+    # wall's east end (x = 9), 12 moves, though the goal is 2 cells north.
+    grid = np.zeros((12, 12), dtype=bool)
+    grid[5, 0:9] = True
+    grid[0:3, 11] = True  # a pocket no path needs
+    assert ObservationBuilder(grid).build([(4, 4)], [(4, 6)])[0].shape[1] == 4  # the paper's view by default
+    b = ObservationBuilder(grid, path_channel=True)
+    maps, _ = b.build([(4, 4), (9, 4)], [(4, 6), (4, 6)])
+    path = maps[0, PATH]
+    cell = lambda x, y: path[y - 4 + 5, x - 4 + 5]  # noqa: E731  (view entry of world cell x, y)
+    assert cell(4, 4) == 0.0  # the agent's own cell
+    assert cell(5, 4) == 1 / 5 and cell(3, 4) == -1 / 5  # east is the way: 1 move nearer; west 1 farther
+    assert cell(4, 3) == -1 / 5  # south: farther
+    assert cell(4, 5) == 0.0  # the wall
+    assert cell(8, 4) == 4 / 5 and cell(8, 6) == 1.0  # clipped: 7 moves nearer
+    assert cell(-1, 4) == 0.0  # outside the world
+    assert maps[1, PATH][5, 5] == 0.0 and maps[1, PATH][6, 5] == 1 / 5  # agent 1 at the wall's end: north is nearer
+    # Other agents do not change the static distances.
+    again, _ = b.build([(4, 4), (5, 4)], [(4, 6), (4, 6)])
+    assert np.array_equal(again[0, PATH], path)

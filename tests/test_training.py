@@ -93,6 +93,20 @@ def test_train_resume_and_curves(tmp_path):
     wide = {**cfg, "net": {**cfg["net"], "hidden": 32}, "init_from": str(run / "model.safetensors")}
     with pytest.raises(InputError, match="init_from: network"):
         Trainer(TrainConfig.from_dict(wide), tmp_path / "fork-wide")
+    # A fork that adds the path channel decides as its parent until it learns to use it.
+    from primal.instances import random_instance
+    from primal.policy.rollout import PolicyRunner
+
+    inst = random_instance(np.random.default_rng(4), 10, 0.3, 4)
+    for source in (run / "checkpoint.pt", run / "model.safetensors"):
+        fork = Trainer(TrainConfig.from_dict({**cfg, "net": {**cfg["net"], "path_channel": True}, "init_from": str(source)}),
+                       tmp_path / f"fork-path-{source.suffix[1:]}")
+        parent, child = PolicyRunner(net), PolicyRunner(fork.net)
+        p_maps, p_vecs = parent.observation_builder(inst.grid).build(inst.starts, inst.goals)
+        c_maps, c_vecs = child.observation_builder(inst.grid).build(inst.starts, inst.goals)
+        assert p_maps.shape[1] == 4 and c_maps.shape[1] == 5 and c_maps[:, 4].any()
+        np.testing.assert_allclose(child.decide([0, 1, 2, 3], c_maps, c_vecs)[1], parent.decide([0, 1, 2, 3], p_maps, p_vecs)[1],
+                                   rtol=1e-5, atol=1e-6)
 
 
 def test_team_sizes_drawn_log_uniformly_within_the_free_space_cap():

@@ -13,7 +13,15 @@ Channels:
 1. the other agents' positions;
 2. the agent's own goal, if inside the view;
 3. the goals of the other agents in view, each clipped onto the view's border
-   when it lies outside.
+   when it lies outside;
+4. only with ``path_channel`` (not in the paper): how much nearer to the
+   agent's goal each cell of the view is than the agent's own cell, in true
+   distances on the static map, ``(d(agent) - d(cell)) / (fov / 2)`` clipped
+   to [-1, 1]; 0 on obstacles, outside the world and where the goal cannot be
+   reached.  The paper's view and goal vector say where the goal lies, not
+   how to get there: in a maze a lone agent of the paper's policy reaches its
+   goal half the time (``scripts/bench_rescue.py --cells maze:32/1``).  Each
+   goal's distance map is computed once (a breadth-first search) and kept.
 
 ``vectors[k]`` is ``(ux, uy, d)``: the unit vector from the agent to its goal
 (zero on the goal) and the Euclidean distance, capped at ``distance_cap``.
@@ -21,22 +29,33 @@ Channels:
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Sequence
 
 import numpy as np
 
 FOV = 10
-NUM_CHANNELS = 4
+NUM_CHANNELS = 4  # the paper's
 OBSTACLES, AGENTS, OWN_GOAL, OTHER_GOALS = range(NUM_CHANNELS)
+PATH = NUM_CHANNELS  # the optional fifth channel
+DISTANCE_MAPS_KEPT = 2048  # goals whose distance maps a builder keeps (a 160x160 map: 130 kB each)
+
+
+def num_channels(path_channel: bool) -> int:
+    return NUM_CHANNELS + int(path_channel)
 
 
 class ObservationBuilder:
     """Builds observations on one static grid; reuses the padded obstacle map."""
 
-    def __init__(self, grid: np.ndarray, fov: int = FOV, distance_cap: float | None = None):
+    def __init__(self, grid: np.ndarray, fov: int = FOV, distance_cap: float | None = None, path_channel: bool = False):
         self.grid = np.asarray(grid, dtype=bool)
         self.fov = fov
         self.distance_cap = distance_cap
+        self.path_channel = path_channel
+        self.channels = num_channels(path_channel)
+        # goal -> padded distance map (NaN: unreachable), least recently used first
+        self._distances: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
         h, w = self.grid.shape
         self._padded_obstacles = np.ones((h + 2 * fov, w + 2 * fov), dtype=np.float32)
         self._padded_obstacles[fov : fov + h, fov : fov + w] = self.grid
@@ -61,7 +80,7 @@ class ObservationBuilder:
         m = len(who)
         fov, half = self.fov, self.fov // 2
         h, w = self.grid.shape
-        maps = np.zeros((m, NUM_CHANNELS, fov, fov), dtype=np.float32)
+        maps = np.zeros((m, self.channels, fov, fov), dtype=np.float32)
         if m == 0:
             return maps, np.zeros((0, 3), dtype=np.float32)
         origin = pos[who] - half  # (x0, y0) of each view
@@ -85,6 +104,13 @@ class ObservationBuilder:
         inside = np.all((own >= 0) & (own < fov), axis=1)
         maps[np.nonzero(inside)[0], OWN_GOAL, own[inside, 1], own[inside, 0]] = 1.0
 
+        if self.path_channel:
+            for k, i in enumerate(who):
+                field = self._distance_map(gls[i])
+                x0, y0 = origin[k] + fov
+                nearer = field[y0 + half, x0 + half] - field[y0 : y0 + fov, x0 : x0 + fov]
+                maps[k, PATH] = np.nan_to_num(np.clip(nearer / half, -1.0, 1.0), nan=0.0)
+
         delta = (gls[who] - pos[who]).astype(np.float32)
         dist = np.sqrt((delta**2).sum(axis=1))
         unit = np.divide(delta, dist[:, None], out=np.zeros_like(delta), where=dist[:, None] > 0)
@@ -92,3 +118,23 @@ class ObservationBuilder:
             dist = np.minimum(dist, self.distance_cap)
         vectors = np.concatenate([unit, dist[:, None]], axis=1).astype(np.float32)
         return maps, vectors
+
+    def _distance_map(self, goal) -> np.ndarray:
+        """True distances to ``goal`` on the static map, padded by ``fov`` (NaN where unreachable)."""
+        key = (int(goal[0]), int(goal[1]))
+        field = self._distances.get(key)
+        if field is not None:
+            self._distances.move_to_end(key)
+        else:
+            from .planners.astar import distance_cache  # the planners' shared breadth-first searches
+
+            fov = self.fov
+            h, w = self.grid.shape
+            field = np.full((h + 2 * fov, w + 2 * fov), np.nan, dtype=np.float32)
+            d = distance_cache(self.grid).distance_map(key, keep=False).astype(np.float32)
+            d[d < 0] = np.nan
+            field[fov : fov + h, fov : fov + w] = d
+            self._distances[key] = field
+            if len(self._distances) > DISTANCE_MAPS_KEPT:  # a long-running fleet sees ever new goals
+                self._distances.popitem(last=False)
+        return field

@@ -75,8 +75,8 @@ class DistanceCache:
     def cell(self, v: int) -> Cell:
         return (v % self.width, v // self.width)
 
-    def dist(self, goal: int) -> list[int]:
-        """Flat list of true distances to flat cell ``goal`` (``INF`` where unreachable)."""
+    def dist(self, goal: int, keep: bool = True) -> list[int]:
+        """Flat list of true distances to flat cell ``goal`` (``INF`` where unreachable); ``keep`` caches it."""
         d = self._dist.get(goal)
         if d is None:
             d = [INF] * self.size
@@ -90,12 +90,13 @@ class DistanceCache:
                     if d[n] == INF:
                         d[n] = du
                         frontier.append(n)
-            self._dist[goal] = d
+            if keep:
+                self._dist[goal] = d
         return d
 
-    def distance_map(self, goal: Cell) -> np.ndarray:
+    def distance_map(self, goal: Cell, keep: bool = True) -> np.ndarray:
         """``grid``-shaped int32 true distances to ``goal``; -1 where unreachable or blocked."""
-        d = np.array(self.dist(self.index(goal)), dtype=np.int64).reshape(self.height, self.width)
+        d = np.array(self.dist(self.index(goal), keep), dtype=np.int64).reshape(self.height, self.width)
         d[d >= INF] = -1
         return d.astype(np.int32)
 

@@ -68,7 +68,8 @@ class FleetDecider:
         if self.grid is not None and self.grid.shape == grid.shape and np.array_equal(self.grid, grid):
             return False
         self.grid = grid
-        self.builder = ObservationBuilder(grid, fov=self.runner.net.config.fov, distance_cap=self.distance_cap)
+        self.builder = ObservationBuilder(grid, fov=self.runner.net.config.fov, distance_cap=self.distance_cap,
+                                          path_channel=self.runner.net.config.path_channel)
         # Memories of another map mean nothing on this one.
         self.runner.reset(list(self._goals))
         self._goals.clear()

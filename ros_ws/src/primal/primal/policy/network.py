@@ -21,7 +21,7 @@ from torch.nn import functional as F
 
 from ..errors import InputError
 from ..grid import NUM_ACTIONS
-from ..observation import FOV, NUM_CHANNELS
+from ..observation import FOV, num_channels
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,9 @@ class NetConfig:
     fov: int = FOV
     # The goal distance is divided by this before entering the network (1 = raw, as the paper).
     distance_scale: float = 1.0
+    # A fifth input channel: how much nearer the goal each cell of the view is (not in the paper;
+    # see primal.observation).
+    path_channel: bool = False
 
     @classmethod
     def from_dict(cls, d: dict) -> "NetConfig":
@@ -72,7 +75,7 @@ class PrimalNet(nn.Module):
 
         pooled = c.fov // 4  # spatial size after two 2x2 poolings (2 for a 10x10 view)
         self.conv = nn.Sequential(
-            *stage(NUM_CHANNELS, c.conv1),
+            *stage(num_channels(c.path_channel), c.conv1),
             *stage(c.conv1, c.conv2),
             nn.Conv2d(c.conv2, c.hidden - c.goal_features, pooled),
             nn.Flatten(),

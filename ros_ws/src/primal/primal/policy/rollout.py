@@ -99,7 +99,8 @@ class PolicyRunner:
                    temperature_clear=temperature_clear)
 
     def observation_builder(self, grid: np.ndarray) -> ObservationBuilder:
-        return ObservationBuilder(grid, fov=self.net.config.fov, distance_cap=self.distance_cap)
+        return ObservationBuilder(grid, fov=self.net.config.fov, distance_cap=self.distance_cap,
+                                  path_channel=self.net.config.path_channel)
 
     def reset(self, keys: Sequence[Hashable] | None = None) -> None:
         """Forget the recurrent state of ``keys`` (all agents by default)."""

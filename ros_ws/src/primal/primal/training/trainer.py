@@ -33,7 +33,7 @@ import yaml
 from ..blocking import BlockingJudge
 from ..grid import NUM_ACTIONS
 from ..instances import TrainingDistribution, random_instance
-from ..observation import ObservationBuilder
+from ..observation import ObservationBuilder, num_channels
 from ..policy.model_io import save_model
 from ..policy.network import PrimalNet
 from ..policy.rollout import PolicyRunner, run_episode
@@ -143,11 +143,20 @@ class Trainer:
             raise InputError(path, "init_from: no such file")
         if path.endswith(".safetensors"):
             net, meta = load_model(path)
-            if meta["net"] != self.cfg.net.to_dict():
+            theirs = {**net.config.to_dict(), "path_channel": self.cfg.net.path_channel}
+            if theirs != self.cfg.net.to_dict():
                 raise InputError(path, f"init_from: network {meta['net']} differs from the config's {self.cfg.net.to_dict()}")
             state = net.state_dict()
         else:
             state = torch.load(path, weights_only=True)["net"]
+        # A run with the path channel may start from one without: the new input channel's
+        # weights start at zero, so the fork first decides exactly as its parent.
+        first = "conv.0.weight"
+        ours = self.net.state_dict()[first]
+        if state[first].shape[1] < ours.shape[1] and state[first].shape[0] == ours.shape[0]:
+            wider = torch.zeros_like(ours)
+            wider[:, : state[first].shape[1]] = state[first]
+            state = {**state, first: wider}
         try:
             self.net.load_state_dict(state)
         except RuntimeError as e:
@@ -180,7 +189,8 @@ class Trainer:
         maps = []
         for _ in range(HEALTH_INSTANCES):
             inst = self.dist.sample(rng)
-            builder = ObservationBuilder(inst.grid, fov=self.cfg.net.fov, distance_cap=self.cfg.distance_cap)
+            builder = ObservationBuilder(inst.grid, fov=self.cfg.net.fov, distance_cap=self.cfg.distance_cap,
+                                         path_channel=self.cfg.net.path_channel)
             maps.append(builder.build(inst.starts, inst.goals)[0])
         return torch.from_numpy(np.concatenate(maps))
 
@@ -277,13 +287,13 @@ class Trainer:
         per = [d.paths.shape[1] for d in demos]
         b = sum(per)
         fov = cfg.net.fov
-        maps = np.zeros((t_max, b, 4, fov, fov), dtype=np.float32)
+        maps = np.zeros((t_max, b, num_channels(cfg.net.path_channel), fov, fov), dtype=np.float32)
         vectors = np.zeros((t_max, b, 3), dtype=np.float32)
         actions = np.zeros((t_max, b), dtype=np.int64)
         mask = np.zeros((t_max, b), dtype=np.float32)
         col = 0
         for d, n, t_len in zip(demos, per, lengths):
-            builder = ObservationBuilder(d.grid, fov=fov, distance_cap=cfg.distance_cap)
+            builder = ObservationBuilder(d.grid, fov=fov, distance_cap=cfg.distance_cap, path_channel=cfg.net.path_channel)
             acts = d.actions()
             for t in range(t_len):
                 m, v = builder.build(d.paths[t], d.goals)
@@ -320,7 +330,8 @@ class Trainer:
         for inst in insts:
             judge = BlockingJudge(inst.grid)
             worlds.append(GridWorld(inst.grid, inst.starts, inst.goals, training=True, rng=self.rng, blocking=judge))
-        builders = [ObservationBuilder(w.grid, fov=cfg.net.fov, distance_cap=cfg.distance_cap) for w in worlds]
+        builders = [ObservationBuilder(w.grid, fov=cfg.net.fov, distance_cap=cfg.distance_cap, path_channel=cfg.net.path_channel)
+                    for w in worlds]
         per = [w.num_agents for w in worlds]
         b = sum(per)
         spans = np.cumsum([0] + per)
