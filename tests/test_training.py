@@ -96,6 +96,7 @@ def test_train_resume_and_curves(tmp_path):
     # A fork that adds the path channel decides as its parent until it learns to use it.
     from primal.instances import random_instance
     from primal.policy.rollout import PolicyRunner
+    from primal.training.demos import expert_demo
 
     inst = random_instance(np.random.default_rng(4), 10, 0.3, 4)
     for source in (run / "checkpoint.pt", run / "model.safetensors"):
@@ -107,6 +108,11 @@ def test_train_resume_and_curves(tmp_path):
         assert p_maps.shape[1] == 4 and c_maps.shape[1] == 5 and c_maps[:, 4].any()
         np.testing.assert_allclose(child.decide([0, 1, 2, 3], c_maps, c_vecs)[1], parent.decide([0, 1, 2, 3], p_maps, p_vecs)[1],
                                    rtol=1e-5, atol=1e-6)
+    before = fork.net.conv[0].weight[:, 4].detach().clone()
+    fork.rl_round()  # RL and imitation rounds build 5-channel views, and the new weights learn
+    demos = [d for d in (expert_demo(np.random.default_rng(k), fork.dist, 2.0, 5.0, 256) for k in range(8)) if d is not None]
+    fork.imitation_round(demos[:1])
+    assert not torch.equal(fork.net.conv[0].weight[:, 4], before)
 
 
 def test_team_sizes_drawn_log_uniformly_within_the_free_space_cap():

@@ -4,7 +4,7 @@ One function builds it for any subset of agents from the world state, so the
 training environment, ``primal solve`` and the ROS planner nodes see exactly
 the same thing.
 
-Layout of ``maps[k]`` (float32, shape ``(4, fov, fov)``) for agent ``k`` at
+Layout of ``maps[k]`` (float32, shape ``(4, fov, fov)``, 5 channels with ``path_channel``) for agent ``k`` at
 ``(x, y)``: entry ``[c, r, q]`` is the cell ``(x - fov//2 + q, y - fov//2 + r)``
 (row ``r`` grows north), so the agent itself sits at ``[c, fov//2, fov//2]``.
 Channels:

@@ -1,6 +1,6 @@
 """PRIMAL's actor-critic network (paper Section III-D, Fig. 4), with configurable widths.
 
-observation (4, 10, 10) -> 3 x conv3x3 (conv1) -> maxpool 2 -> 3 x conv3x3 (conv2)
+observation (4, 10, 10; 5 with the path channel) -> 3 x conv3x3 (conv1) -> maxpool 2 -> 3 x conv3x3 (conv2)
 -> maxpool 2 -> conv2x2 (hidden - goal_features, no activation) -> ReLU
 goal vector (3) -> fc goal_features (ReLU)
 concat (hidden) -> fc hidden (ReLU) -> fc hidden -> + concat (residual) -> ReLU
@@ -173,7 +173,7 @@ class PrimalNet(nn.Module):
         return logits, value, blocking, (h, c)
 
     def forward_sequence(self, maps, vectors, state, mask=None):
-        """Unroll over time. ``maps`` (T, B, 4, fov, fov), ``vectors`` (T, B, 3).
+        """Unroll over time. ``maps`` (T, B, channels, fov, fov), ``vectors`` (T, B, 3).
 
         ``mask`` (T, B), when given, marks the steps that count: the
         convolutional features are computed for those only (padding of

@@ -56,7 +56,7 @@ HEALTH_INSTANCES = 16
 class Segment:
     """One stretch of up to ``update_every`` steps for a batch of agents, ready for a gradient step."""
 
-    maps: torch.Tensor  # (T, B, 4, fov, fov)
+    maps: torch.Tensor  # (T, B, channels, fov, fov)
     vectors: torch.Tensor  # (T, B, 3)
     actions: torch.Tensor  # (T, B)
     mask: torch.Tensor  # (T, B) float: 1 where the step counts
@@ -347,7 +347,7 @@ class Trainer:
             for _ in range(seg_len):
                 if done.all():
                     break
-                maps = np.zeros((b, 4, cfg.net.fov, cfg.net.fov), dtype=np.float32)
+                maps = np.zeros((b, num_channels(cfg.net.path_channel), cfg.net.fov, cfg.net.fov), dtype=np.float32)
                 vectors = np.zeros((b, 3), dtype=np.float32)
                 valid = np.zeros((b, NUM_ACTIONS), dtype=np.float32)
                 blocking = np.zeros(b, dtype=np.float32)
@@ -387,7 +387,7 @@ class Trainer:
                 t += 1
             # Bootstrapped returns: V of the state after the segment where the episode goes on.
             with torch.no_grad():
-                maps = np.zeros((b, 4, cfg.net.fov, cfg.net.fov), dtype=np.float32)
+                maps = np.zeros((b, num_channels(cfg.net.path_channel), cfg.net.fov, cfg.net.fov), dtype=np.float32)
                 vectors = np.zeros((b, 3), dtype=np.float32)
                 for e, w in enumerate(worlds):
                     if not done[e]:
