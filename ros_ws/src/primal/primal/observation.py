@@ -105,11 +105,10 @@ class ObservationBuilder:
         maps[np.nonzero(inside)[0], OWN_GOAL, own[inside, 1], own[inside, 0]] = 1.0
 
         if self.path_channel:
-            for k, i in enumerate(who):
-                field = self._distance_map(gls[i])
-                x0, y0 = origin[k] + fov
-                nearer = field[y0 + half, x0 + half] - field[y0 : y0 + fov, x0 : x0 + fov]
-                maps[k, PATH] = np.nan_to_num(np.clip(nearer / half, -1.0, 1.0), nan=0.0)
+            corner = origin + fov  # of each view in the padded distance maps
+            windows = np.stack([self._distance_map(gls[i])[y0 : y0 + fov, x0 : x0 + fov] for i, (x0, y0) in zip(who, corner)])
+            nearer = windows[:, half, half, None, None] - windows  # the agent's own distance minus each cell's
+            maps[:, PATH] = np.nan_to_num(np.clip(nearer / half, -1.0, 1.0), nan=0.0)
 
         delta = (gls[who] - pos[who]).astype(np.float32)
         dist = np.sqrt((delta**2).sum(axis=1))
