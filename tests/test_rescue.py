@@ -15,7 +15,7 @@ from primal.plans import agent_cost, validate_plan
 from primal.policy.network import NetConfig, PrimalNet
 from primal.policy.rollout import PolicyRunner, run_episode
 from primal.planners.pibt import leader_first_order
-from primal.rescue import policy_step_share, run_with_rescue
+from primal.rescue import Progress, policy_step_share, run_with_rescue
 
 SMALL = NetConfig(conv1=8, conv2=16, hidden=32, lstm=16)
 
@@ -143,3 +143,20 @@ def test_primal_solve_writes_the_plan(tmp_path, planner):
         assert [r["step"] for r in doc["rescues"]] == [4] and 0.0 < doc["policy_step_share"] < 1.0
     else:
         assert "rescues" not in doc and "policy_step_share" not in doc
+
+
+def test_a_long_walk_is_progress_and_pacing_is_a_stall():
+    # A corridor 40 long: the agent walks east for 39 steps without arriving, then paces.
+    grid = np.zeros((1, 40), dtype=bool)
+    goal = [(39, 0)]
+    by_distance, by_arrivals = Progress(grid, stall_steps=8), Progress(grid, stall_steps=8, distance=False)
+    for p in (by_distance, by_arrivals):
+        p.restart(0, [(0, 0)], goal)
+    walk = [by_distance.stalled(t, [(t, 0)], goal) for t in range(1, 39)]
+    arrivals = [by_arrivals.stalled(t, [(t, 0)], goal) for t in range(1, 39)]
+    assert not any(walk) and arrivals.index(True) == 7  # arrivals alone call the walk a stall at step 8
+    pacing = [by_distance.stalled(t, [(37 + t % 2, 0)], goal) for t in range(39, 60)]
+    assert pacing.index(True) == 7  # step 46: 8 steps after the last new low (step 38, one cell away)
+    # A changed team measures from its own state.
+    by_distance.restart(60, [(10, 0)], goal)
+    assert not by_distance.stalled(61, [(10, 0)], goal) and by_distance.stalled(68, [(10, 0)], goal)

@@ -5,9 +5,12 @@ turns ``fleet/state`` into :meth:`FleetRescuer.on_state` calls and its output
 into ``fleet/rescue`` and ``<robot_id>/move`` messages), the fleet analogue of
 :mod:`primal.rescue`.
 
-Stall.  For ``stall_steps`` fleet steps the number of robots on their goal
-has not exceeded its best since the fleet (its robots or goals) last changed
-or the last rescue; or the fleet is ``cap_margin`` steps from ``max_steps``.
+Stall.  For ``stall_steps`` fleet steps neither has the number of robots on
+their goal exceeded its best, nor has the fleet's remaining distance (the sum
+of true distances to the goals) reached a new low, since the fleet (its
+robots or goals) last changed or the last rescue (:class:`primal.rescue.Progress`,
+as ``primal solve --planner primal+rescue``); or the fleet is ``cap_margin``
+steps from ``max_steps``.
 
 Plan.  LaCAM (``rotations=False``) from the current state for every movable
 robot (simulated, not lost or stale), robots on goal included so that they can
@@ -53,6 +56,7 @@ from .fleet import RESCUE
 from .grid import STAY, Cell, action_between
 from .planners import lacam
 from .plans import pad_paths
+from .rescue import Progress
 
 
 DEFAULT_STALL_STEPS = 16
@@ -113,8 +117,7 @@ class FleetRescuer:
         self.applied = False  # a fleet state showed every claimed robot under rescue
         self._claimed_at = 0  # the state of the last claim
         self._fleet_key = None
-        self._best = 0
-        self._last_progress = 0
+        self._progress = Progress(self.grid, stall_steps)
         self._failed_at: int | None = None  # the state of the last plan not found
         self.plans = 0
 
@@ -126,15 +129,17 @@ class FleetRescuer:
         """What to send after the fleet state of ``step``: a claim, moves for ``step + 1``, or nothing."""
         if self.active:
             return self._execute(step, robots)
-        on_goal = sum(r.cell == r.goal for r in robots)
+        cells, goals = [r.cell for r in robots], [r.goal for r in robots]
         key = frozenset((r.robot_id, r.goal) for r in robots)
-        if key != self._fleet_key or on_goal > self._best:
-            self._fleet_key, self._best, self._last_progress = key, on_goal, step
-        if not robots or on_goal == len(robots):
+        if key != self._fleet_key:
+            self._fleet_key = key
+            self._progress.restart(step, cells, goals)
+        stalled = self._progress.stalled(step, cells, goals)
+        if not robots or cells == goals:
             return Output()
         capped = self.max_steps and step >= self.max_steps - self.cap_margin
         retry = self._failed_at is None or step - self._failed_at >= self.stall_steps
-        if retry and (capped or step - self._last_progress >= self.stall_steps):
+        if retry and (capped or stalled):
             out = self._plan(step, robots, "step_cap" if capped else "stall")
             if out.claim is None:
                 self._failed_at = step  # try again after another stall_steps
@@ -171,8 +176,7 @@ class FleetRescuer:
         self.claimed, self.plan, self.t, self.applied = (), [], 0, False
         self._failed_at = step if reason == "failed" else None
         self._fleet_key = frozenset((r.robot_id, r.goal) for r in robots)
-        self._best = sum(r.cell == r.goal for r in robots)
-        self._last_progress = step
+        self._progress.restart(step, [r.cell for r in robots], [r.goal for r in robots])
         return Output(claim=Claim(step, (), reason))
 
     def _execute(self, step: int, robots: Sequence[RobotInfo]) -> Output:

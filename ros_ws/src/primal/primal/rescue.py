@@ -3,8 +3,10 @@
 The learned policy runs in the test-mode world, exactly as
 :func:`primal.policy.rollout.run_episode` runs it (same
 :class:`~primal.policy.rollout.Episode` loop).  When the team stalls (for
-``stall_steps`` steps the number of agents on their goal has not exceeded its
-best since the start or the last rescue) or the policy's step cap is reached,
+``stall_steps`` steps neither has the number of agents on their goal exceeded
+its best since the start or the last rescue, nor has the team's remaining
+distance, the sum of the agents' true distances to their goals, reached a new
+low: :class:`Progress`) or the policy's step cap is reached,
 LaCAM plans the rest of the problem from the current state, for all agents
 (agents already on goal may have to step aside), and the plan is executed in
 the same world, one joint step at a time.
@@ -44,6 +46,7 @@ import numpy as np
 
 from .grid import Cell, action_between
 from .planners import lacam
+from .planners.astar import distance_cache
 from .planners.pibt import leader_first_order
 from .plans import agent_cost, pad_paths
 
@@ -52,6 +55,51 @@ if TYPE_CHECKING:
 
 DEFAULT_STALL_STEPS = 32
 DEFAULT_RESCUE_TIME_LIMIT_S = 10.0
+
+
+class Progress:
+    """Whether a team still makes progress: a new agent on its goal, or the team's remaining distance
+    (the sum of true distances to the goals on the static map) at a new low.
+
+    Counting arrivals alone (``distance=False``) calls a lone agent on a long
+    way a stall: in a 32x32 maze that rule handed half of every solved
+    single-agent episode to the planner (``scripts/bench_rescue.py --planners
+    primal+rescue,primal+rescue:goals``)."""
+
+    def __init__(self, grid: np.ndarray, stall_steps: int, distance: bool = True):
+        self.cache = distance_cache(grid) if distance else None
+        self.stall_steps = stall_steps
+        self.best = (0, 0)
+        self.last = 0
+        self._dist: dict[int, list[int]] = {}  # the current goals' distance lists (a fleet's goals change)
+
+    def _measure(self, cells: Sequence[Cell], goals: Sequence[Cell]) -> tuple[int, int]:
+        on_goal = sum(tuple(c) == tuple(g) for c, g in zip(cells, goals))
+        if self.cache is None:
+            return on_goal, 0
+        far = self.cache.size  # an unreachable goal counts once, as the longest way there is
+        remaining = 0
+        for c, g in zip(cells, goals):
+            v = self.cache.index(g)
+            d = self._dist.get(v)
+            if d is None:
+                d = self._dist[v] = self.cache.dist(v, keep=False)
+            remaining += min(d[self.cache.index(c)], far)
+        return on_goal, remaining
+
+    def restart(self, step: int, cells: Sequence[Cell], goals: Sequence[Cell]) -> None:
+        """Measure progress from here on (the start, a rescue, a changed fleet)."""
+        if self.cache is not None:
+            current = {self.cache.index(g) for g in goals}
+            self._dist = {v: d for v, d in self._dist.items() if v in current}
+        self.best, self.last = self._measure(cells, goals), step
+
+    def stalled(self, step: int, cells: Sequence[Cell], goals: Sequence[Cell]) -> bool:
+        """Record the state of ``step``; True when there was no progress for ``stall_steps`` steps."""
+        on_goal, remaining = self._measure(cells, goals)
+        if on_goal > self.best[0] or remaining < self.best[1]:
+            self.best, self.last = (max(on_goal, self.best[0]), min(remaining, self.best[1])), step
+        return step - self.last >= self.stall_steps
 
 
 @dataclass
@@ -77,12 +125,14 @@ def run_with_rescue(
     stall_steps: int = DEFAULT_STALL_STEPS,
     time_limit: float = DEFAULT_RESCUE_TIME_LIMIT_S,
     horizon: int | None = None,
+    progress_by_distance: bool = True,
 ) -> RescueResult:
     """Run the policy and rescue it with LaCAM (see the module text).
 
     ``max_steps`` caps the policy's steps (a rescue's planned steps may go
     past it); ``time_limit`` bounds each LaCAM call; ``horizon`` limits the
-    planned steps executed per rescue before the cap (None: the whole plan).
+    planned steps executed per rescue before the cap (None: the whole plan);
+    ``progress_by_distance`` False counts only arrivals as progress (see :class:`Progress`).
     """
     if stall_steps < 1:
         raise ValueError(f"stall_steps must be at least 1, got {stall_steps}")
@@ -95,11 +145,13 @@ def run_with_rescue(
     by_policy: list[bool] = []  # per timestep: decided by the policy
     rescues: list[dict] = []
     reason = None
-    best = int(world.on_goal().sum())
-    last_progress = 0
+    cells = lambda: [(int(x), int(y)) for x, y in world.positions]  # noqa: E731
+    progress = Progress(world.grid, stall_steps, progress_by_distance)
+    progress.restart(0, cells(), goals)
+    stalled = False
     while not episode.solved:
         capped = episode.steps >= max_steps
-        if capped or episode.steps - last_progress >= stall_steps:
+        if capped or stalled:
             record = _rescue(episode, time_limit, None if capped else horizon, 0 if seed is None else seed + len(rescues))
             rescues.append(record)
             executed = record["planned_steps"]
@@ -111,14 +163,12 @@ def run_with_rescue(
                 break
             if executed:
                 runner.reset()
-            best = int(world.on_goal().sum())
-            last_progress = episode.steps
+            progress.restart(episode.steps, cells(), goals)
+            stalled = False
             continue
         episode.policy_step()
         by_policy.append(True)
-        count = int(world.on_goal().sum())
-        if count > best:
-            best, last_progress = count, episode.steps
+        stalled = progress.stalled(episode.steps, cells(), goals)
     share = policy_step_share(episode.paths, goals, by_policy)
     return RescueResult(
         solved=episode.solved,
