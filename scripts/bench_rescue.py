@@ -185,7 +185,7 @@ def main(argv=None) -> int:
     ap.add_argument("--model", help="policy model file (default: the shipped model)")
     ap.add_argument("--time-limit", type=float, default=60.0, help="seconds per LaCAM / ODrM* instance (default 60, the paper's ODrM* timeout)")
     ap.add_argument("--rescue-time-limit", type=float, default=10.0, help="seconds per rescue's LaCAM call (default 10)")
-    ap.add_argument("--stall-steps", type=int, default=32, help="steps without a new agent on goal that trigger a rescue (default 32)")
+    ap.add_argument("--stall-steps", type=int, default=32, help="steps without progress (a new agent on goal, or the remaining distance at a new low) that trigger a rescue (default 32)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1, help="torch threads for the policy (default 1)")
     ap.add_argument("--json", help="write every run's figures here")

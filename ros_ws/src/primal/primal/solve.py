@@ -100,7 +100,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"wall-clock limit of cbs/odrm/lacam, and of each LaCAM call of primal+rescue (default {DEFAULT_TIME_LIMIT_S:g})")
     p.add_argument("--max-steps", type=int, help="episode cap of the learned policy (default: the paper's, 256 up to 80-sized worlds)")
     p.add_argument("--stall-steps", type=int, default=DEFAULT_STALL_STEPS,
-                   help=f"primal+rescue: steps without a new agent on goal that start a rescue (default {DEFAULT_STALL_STEPS})")
+                   help=f"primal+rescue: steps without progress (a new agent on goal, or the remaining distance at a new low) that start a rescue (default {DEFAULT_STALL_STEPS})")
     p.add_argument("--model", help="model file of the learned policy (default: the shipped model)")
     p.add_argument("--decision-mode", choices=("greedy", "sample"),
                    help="how the policy picks its action (default: the model's; the shipped model samples)")

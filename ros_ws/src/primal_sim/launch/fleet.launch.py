@@ -31,7 +31,7 @@ ARGUMENTS = {
     "fleet_planner": ("false", "one batched fleet_planner_node instead of one planner_node per robot"),
     "physical": ("0", "the first K robots are physical: an emulated_agv and an agv_bridge each"),
     "rescue": ("false", "run the rescue planner: LaCAM finishes the scene when the policy stalls"),
-    "stall_steps": ("16", "with rescue: steps without a new robot on goal that count as a stall"),
+    "stall_steps": ("16", "with rescue: steps without progress (a new robot on goal, or the remaining distance at a new low) that count as a stall"),
     "rescue_timeout": ("10.0", "robots under rescue go back to their planners when the rescue planner says "
                        "nothing for this long, seconds (0: never)"),
 }

@@ -140,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rescue", action="store_true",
                    help="run the rescue planner: LaCAM finishes the scene when the policy stalls")
     p.add_argument("--stall-steps", type=int, default=DEFAULT_STALL_STEPS, metavar="N",
-                   help=f"with --rescue: steps without a new robot on goal that count as a stall (default {DEFAULT_STALL_STEPS})")
+                   help=f"with --rescue: steps without progress (a new robot on goal, or the remaining distance at a new low) that count as a stall (default {DEFAULT_STALL_STEPS})")
     p.add_argument("--rescue-timeout", type=float, default=DEFAULT_RESCUE_TIMEOUT_S, metavar="S",
                    help="robots under rescue go back to their planners when the rescue planner says nothing "
                         f"for this long (default {DEFAULT_RESCUE_TIMEOUT_S:g}; 0: never)")

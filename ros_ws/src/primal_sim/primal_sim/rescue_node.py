@@ -40,7 +40,7 @@ from primal_planner.interface import (
 
 PARAMETERS = {
     # name: (default, description)
-    "stall_steps": (DEFAULT_STALL_STEPS, "rescue after this many steps without a new robot on its goal"),
+    "stall_steps": (DEFAULT_STALL_STEPS, "rescue after this many steps without progress (a new robot on its goal, or the remaining distance at a new low)"),
     "max_steps": (0, "the sim's episode cap (0: unknown); the rescue starts cap_margin steps before it"),
     "cap_margin": (DEFAULT_CAP_MARGIN, "steps before max_steps at which the rescue starts regardless"),
     "time_limit_s": (DEFAULT_TIME_LIMIT_S, "LaCAM's time limit per plan"),
