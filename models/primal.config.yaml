@@ -1,4 +1,4 @@
-seed: 4
+seed: 6
 net:
   conv1: 32
   conv2: 64
@@ -7,6 +7,7 @@ net:
   lstm: 128
   fov: 10
   distance_scale: 20.0
+  path_channel: true
 distance_cap: 75.0
 num_envs: 3
 num_agents:
@@ -24,6 +25,14 @@ size_weights:
 - 1.0
 - 1.0
 density_mode: 0.33
+map_kinds:
+- random
+- maze
+- warehouse
+map_kind_weights:
+- 0.6
+- 0.2
+- 0.2
 imitation_probability: 0.5
 imitation_batch: 4
 imitation_chunk: 32
@@ -64,4 +73,4 @@ dagger_probability: 0.3
 dagger_max_prefix: 64
 demo_workers: 1
 torch_threads: 1
-init_from: models/training/small-v3/checkpoint.pt
+init_from: models/training/small-v5/checkpoint.pt
