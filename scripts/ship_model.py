@@ -29,7 +29,7 @@ def main() -> None:
     ap.add_argument("--temperature", type=float, default=1.0,
                     help="sampling temperature the planners use by default, in (0, 1] (1: the policy's own distribution)")
     ap.add_argument("--temperature-clear", type=float,
-                    help="temperature of an agent whose view shows no other agent and no obstacle, in (0, 1] (default: --temperature)")
+                    help="temperature of an agent with no obstacle in view (open floor), in (0, 1] (default: --temperature)")
     ap.add_argument("--name", default="primal")
     args = ap.parse_args()
     net, meta = load_model(args.run_dir / "model.safetensors")

@@ -126,7 +126,7 @@ def test_sampling_temperature_sharpens_the_distribution_and_comes_with_the_model
 
 
 
-def test_agents_with_a_clear_view_draw_at_their_own_temperature(tmp_path):
+def test_agents_with_no_obstacle_in_view_draw_at_their_own_temperature(tmp_path):
     from primal.observation import AGENTS, OBSTACLES
 
     torch.manual_seed(5)
@@ -134,12 +134,12 @@ def test_agents_with_a_clear_view_draw_at_their_own_temperature(tmp_path):
     rng = np.random.default_rng(2)
     maps, vecs = np.zeros((3, 4, 10, 10), dtype=np.float32), rng.random((3, 3)).astype(np.float32)
     maps[:, 2, 7, 8] = 1.0  # every agent sees its goal; agent 0 nothing else (a clear view)
-    maps[1, AGENTS, 2, 3] = 1.0  # agent 1 sees another agent
+    maps[1, AGENTS, 2, 3] = 1.0  # agent 1 sees another agent: still open floor
     maps[2, OBSTACLES, 0, :] = 1.0  # agent 2 sees a wall
     _, full = PolicyRunner(net, mode="sample").decide([0, 1, 2], maps, vecs)
     _, mixed = PolicyRunner(net, mode="sample", temperature_clear=0.5).decide([0, 1, 2], maps, vecs)
-    np.testing.assert_allclose(mixed[0], full[0] ** 2 / (full[0] ** 2).sum(), rtol=1e-4, atol=1e-6)
-    np.testing.assert_allclose(mixed[1:], full[1:], rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(mixed[:2], full[:2] ** 2 / (full[:2] ** 2).sum(axis=1, keepdims=True), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(mixed[2], full[2], rtol=1e-5, atol=1e-7)
     save_model(tmp_path / "m.safetensors", net, {"decision_mode": "sample", "temperature": 0.8, "temperature_clear": 0.3})
     runner = PolicyRunner.from_file(tmp_path / "m.safetensors")
     assert (runner.temperature, runner.temperature_clear) == (0.8, 0.3)

@@ -77,7 +77,7 @@ class PlannerSpec:
             from .policy.rollout import ACTION_FILTERS, DECISION_MODES, PolicyRunner
 
             # primal[:MODE[:FILTER[:TEMPERATURE[:CLEAR]]]]: the model's defaults unless named; primal-sample =
-            # primal:sample; CLEAR is the temperature of agents whose view is clear of agents and obstacles.
+            # primal:sample; CLEAR is the temperature of agents with no obstacle in view.
             mode, _, rest = arg.partition(":")
             action_filter, _, rest = rest.partition(":")
             temperature, _, clear = rest.partition(":")
@@ -247,7 +247,7 @@ def plot_study(doc: dict, path: str | os.PathLike) -> None:
 
 def add_arguments(p) -> None:
     p.add_argument("--cells", default="quick", help="'quick' (CI subset), 'paper' (the whole study) or SIZE:DENSITY:N[,N...];... (default: quick)")
-    p.add_argument("--planners", default="primal,odrm:10", help="comma-separated: primal[:greedy|sample[:none|valid[:T[:CLEAR]]]] (default: the model's decision mode, action filter and temperatures; CLEAR: the temperature of agents whose view shows no agent and no obstacle), primal-sample, cbs, odrm:E, lacam, prioritized (default: primal,odrm:10)")
+    p.add_argument("--planners", default="primal,odrm:10", help="comma-separated: primal[:greedy|sample[:none|valid[:T[:CLEAR]]]] (default: the model's decision mode, action filter and temperatures; CLEAR: the temperature of agents with no obstacle in view), primal-sample, cbs, odrm:E, lacam, prioritized (default: primal,odrm:10)")
     p.add_argument("--instances", type=int, default=20, help="instances per cell (default 20)")
     p.add_argument("--model", help="model file (default: the shipped model)")
     p.add_argument("--seed", type=int, default=0, help="seed of the instances and of sampled decisions")

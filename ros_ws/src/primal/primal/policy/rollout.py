@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..grid import Cell
-from ..observation import AGENTS, OBSTACLES, ObservationBuilder
+from ..observation import OBSTACLES, ObservationBuilder
 from ..world import GridWorld, StepResult
 from .model_io import load_model
 from .network import PrimalNet
@@ -55,9 +55,10 @@ class PolicyRunner:
     below 1 (probabilities raised to ``1 / temperature``; None: the model's,
     else 1): a full-temperature draw is a random walk that drifts to the goal
     too slowly across big worlds, the argmax deadlocks in crowds.  So an agent
-    whose view is clear (no other agent, no obstacle, nothing outside the world
-    in its field of view), where the way to the goal is plain, draws at
-    ``temperature_clear`` instead (None: the model's, else ``temperature``).
+    whose view is clear of obstacles (nothing outside the world in it either),
+    out on open floor, draws at ``temperature_clear`` instead (None: the
+    model's, else ``temperature``); where obstacles are in view, the full
+    draw is what gets agents out of dead ends.
     ``blocked`` False keeps
     every batch on the plain convolution path (the reference the tests compare with).
     """
@@ -146,7 +147,7 @@ class PolicyRunner:
         logits, _, _, (h, c) = self.net(torch.from_numpy(maps), torch.from_numpy(vectors), self._gather(keys), blocked=blocked)
         self._state.update(zip(keys, ((h, c, i) for i in range(n))))
         if self.mode == "sample" and (self.temperature != 1.0 or self.temperature_clear != 1.0):
-            clear = ~maps[:, [OBSTACLES, AGENTS]].any(axis=(1, 2, 3))
+            clear = ~maps[:, OBSTACLES].any(axis=(1, 2))
             logits = logits / torch.from_numpy(np.where(clear, self.temperature_clear, self.temperature).astype(np.float32))[:, None]
         probs = torch.softmax(logits, dim=1).numpy().astype(np.float32)
         if self.action_filter == "valid" and valid is not None:
