@@ -10,6 +10,8 @@ reference), one on the oneDNN blocked path the runner takes by default
 identical.  "its CPU time" is the step's wall time less its waits for a core
 while other processes crowd the machine.  Then the network's stages, timed
 alone on one batch of 1024 observations, the paths again taking turns.
+With the path channel, the first step's distance maps of 1024 goals, batched
+and one search per goal.
 
     python scripts/bench_policy.py [--model models/primal.safetensors] [--threads 1] [--repeat 300]
 """
@@ -24,6 +26,7 @@ import numpy as np
 import torch
 
 from primal.instances import random_instance
+from primal.planners.astar import DistanceCache
 from primal.policy.model_io import load_model
 from primal.policy.network import NetConfig, PrimalNet
 from primal.policy.rollout import PolicyRunner
@@ -132,6 +135,17 @@ def bench(net: PrimalNet, meta: dict | None, label: str, repeat: int, steps: int
     for k in parts["plain"]:
         print(f"    {k:<18} {ms(parts['plain'][k])} {ms(parts['blocked'][k])} ms")
     print(f"    decisions identical on both paths: {'yes' if identical else 'NO'} (max |probability difference| {max_diff:.1e})")
+    if net.config.path_channel:
+        # The first step's true-distance maps of every goal, batched (what the builder does) and
+        # one search per goal, on a fresh copy of the map's graph so that nothing is cached.
+        cache = DistanceCache(big.grid)
+        t0 = time.perf_counter()
+        cache.distance_maps(big.goals)
+        t1 = time.perf_counter()
+        for g in big.goals:
+            cache.dist(cache.index(g), keep=False)
+        t2 = time.perf_counter()
+        print(f"  first step's distance maps, 1024 goals: batched {t1 - t0:.2f} s, one search per goal {t2 - t1:.2f} s")
     network_stages(net, last["plain"][2], last["plain"][3], max(3, steps // 2))
 
 

@@ -10,7 +10,7 @@ import pytest
 from mapf_bruteforce import optimal
 from primal.errors import InputError
 from primal.planners import cbs, odrm, prioritized
-from primal.planners.astar import Constraints, DistanceCache, astar, distance_cache, space_time_astar
+from primal.planners.astar import INF, Constraints, DistanceCache, astar, distance_cache, space_time_astar
 from primal.plans import sum_of_costs, validate_plan
 
 PLANNERS = {
@@ -226,8 +226,14 @@ def test_astar_lengths_are_true_distances_and_blocked_cells_count():
         if path is not None:
             assert len(path) - 1 == d and path[0] == a and path[-1] == b
             validate_plan(grid, [a], [b], [path])
-    dmap = cache.distance_map(free[0])
-    assert dmap.shape == grid.shape and (dmap[grid] == -1).all() and dmap[free[0][1], free[0][0]] == 0
+    # The batched search of many goals (the path channel's) agrees with the per-goal one, cell for cell.
+    goals = free[::5] + [free[0], (int(np.argwhere(grid)[0][1]), int(np.argwhere(grid)[0][0]))]  # a repeat, an obstacle
+    maps = cache.distance_maps(goals, chunk=4)
+    assert maps.shape == (len(goals), *grid.shape) and maps.dtype == np.int32
+    for goal, dmap in zip(goals, maps):
+        one = np.array(cache.dist(cache.index(goal), keep=False)).reshape(grid.shape)
+        assert (dmap == np.where(one >= INF, -1, one)).all() and dmap[goal[1], goal[0]] == 0
+    assert (maps[:-1][:, grid] == -1).all()
 
 
 def test_astar_with_blocked_cells_detours_or_fails():

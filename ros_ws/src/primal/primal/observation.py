@@ -106,7 +106,8 @@ class ObservationBuilder:
 
         if self.path_channel:
             corner = origin + fov  # of each view in the padded distance maps
-            windows = np.stack([self._distance_map(gls[i])[y0 : y0 + fov, x0 : x0 + fov] for i, (x0, y0) in zip(who, corner)])
+            fields = self._distance_maps(gls[who])
+            windows = np.stack([f[y0 : y0 + fov, x0 : x0 + fov] for f, (x0, y0) in zip(fields, corner)])
             nearer = windows[:, half, half, None, None] - windows  # the agent's own distance minus each cell's
             maps[:, PATH] = np.nan_to_num(np.clip(nearer / half, -1.0, 1.0), nan=0.0)
 
@@ -118,22 +119,25 @@ class ObservationBuilder:
         vectors = np.concatenate([unit, dist[:, None]], axis=1).astype(np.float32)
         return maps, vectors
 
-    def _distance_map(self, goal) -> np.ndarray:
-        """True distances to ``goal`` on the static map, padded by ``fov`` (NaN where unreachable)."""
-        key = (int(goal[0]), int(goal[1]))
-        field = self._distances.get(key)
-        if field is not None:
-            self._distances.move_to_end(key)
-        else:
-            from .planners.astar import distance_cache  # the planners' shared breadth-first searches
+    def _distance_maps(self, goals: np.ndarray) -> list[np.ndarray]:
+        """True distances to each goal on the static map, padded by ``fov`` (NaN where unreachable).
+
+        The goals not kept yet are searched together (:meth:`DistanceCache.distance_maps`):
+        a 1024-robot fleet's first step."""
+        keys = [(int(x), int(y)) for x, y in goals]
+        missing = list(dict.fromkeys(k for k in keys if k not in self._distances))
+        if missing:
+            from .planners.astar import distance_cache  # the planners' shared graph of the map
 
             fov = self.fov
             h, w = self.grid.shape
-            field = np.full((h + 2 * fov, w + 2 * fov), np.nan, dtype=np.float32)
-            d = distance_cache(self.grid).distance_map(key, keep=False).astype(np.float32)
-            d[d < 0] = np.nan
-            field[fov : fov + h, fov : fov + w] = d
-            self._distances[key] = field
-            if len(self._distances) > DISTANCE_MAPS_KEPT:  # a long-running fleet sees ever new goals
-                self._distances.popitem(last=False)
-        return field
+            for key, d in zip(missing, distance_cache(self.grid).distance_maps(missing)):
+                field = np.full((h + 2 * fov, w + 2 * fov), np.nan, dtype=np.float32)
+                field[fov : fov + h, fov : fov + w] = np.where(d < 0, np.nan, d)
+                self._distances[key] = field
+        fields = [self._distances[k] for k in keys]
+        for k in dict.fromkeys(keys):
+            self._distances.move_to_end(k)
+        while len(self._distances) > max(DISTANCE_MAPS_KEPT, len(set(keys))):  # a long-running fleet sees ever new goals
+            self._distances.popitem(last=False)
+        return fields
