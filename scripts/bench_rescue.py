@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from primal.instances import Instance, maze_grid, place_agents, random_instance, warehouse_grid
+from primal.instances import Instance, kind_instance, random_instance
 from primal.planners import lacam, odrm
 from primal.plans import sum_of_costs, validate_plan
 from primal.policy.rollout import PolicyRunner, paper_step_cap, run_episode
@@ -51,22 +51,7 @@ from primal.rescue import run_with_rescue
 
 DEFAULT_CELLS = "10/0.3/8,16;20/0.3/16,32;40/0.1/64,128;random:32/32,64;maze:32/16,32;warehouse:48/32,64"
 QUICK_CELLS = "10/0.3/8;20/0.3/16;40/0.1/64;random:32/32;maze:32/16;warehouse:48/32"
-POGEMA_RANDOM_DENSITY = 0.2
 KINDS = ("paper", "random", "maze", "warehouse")
-
-
-def map_instance(rng: np.random.Generator, kind: str, side: int, agents: int) -> Instance:
-    for _ in range(100):
-        if kind == "random":
-            grid = rng.random((side, side)) < POGEMA_RANDOM_DENSITY
-        elif kind == "maze":
-            grid = maze_grid(rng, side)
-        else:
-            grid = warehouse_grid(side)
-        placed = place_agents(rng, grid, agents)
-        if placed is not None:
-            return Instance(grid, *placed)
-    raise ValueError(f"could not place {agents} agents on a {kind} map of side {side}")
 
 
 @dataclass(frozen=True)
@@ -86,7 +71,7 @@ class Cell:
         rng = np.random.default_rng([seed, self.side, int(self.density * 1000), self.agents, KINDS.index(self.kind)])
         if self.kind == "paper":
             return [random_instance(rng, self.side, self.density, self.agents) for _ in range(count)]
-        return [map_instance(rng, self.kind, self.side, self.agents) for _ in range(count)]
+        return [kind_instance(rng, self.kind, self.side, self.agents) for _ in range(count)]
 
 
 def parse_cells(spec: str) -> list[Cell]:

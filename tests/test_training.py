@@ -55,7 +55,7 @@ def test_train_resume_and_curves(tmp_path):
         "episode_length": 16, "update_every": 8,
         "imitation_probability": 0.5, "imitation_warmup_rounds": 1, "imitation_batch": 3,
         "demo_dirs": [str(tmp_path / "demos")], "demo_workers": 0,
-        "rounds": 4, "checkpoint_every": 2, "eval_every": 4, "eval_instances": 1, "eval_cells": [[10, 0.2, 2]],
+        "rounds": 4, "checkpoint_every": 2, "eval_every": 4, "eval_instances": 1, "eval_cells": [[10, 0.2, 2], ["maze", 16, 2]],
         "learning_rate": 1e-3,
     }
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
@@ -72,6 +72,7 @@ def test_train_resume_and_curves(tmp_path):
     assert any(x["kind"] == "rl" and x["loss_value"] for x in rows) or all(x["kind"] == "il" for x in rows)
     evals = list(csv.DictReader(open(run / "eval.csv")))
     assert {e["mode"] for e in evals} == {"greedy", "sample", "sample+valid"}
+    assert {e["cell"] for e in evals} == {"10/0.2/2", "maze:16/2"}
     net, meta = load_model(run / "model.safetensors")
     assert net.config.hidden == 16 and meta["training"]["round"] == 4
     health = list(csv.DictReader(open(run / "health.csv")))
@@ -157,6 +158,10 @@ def test_map_kinds_mix_mazes_and_warehouses_into_the_worlds():
         TrainConfig.from_dict({"map_kinds": ["random", "forest"], "map_kind_weights": [1.0, 1.0]})
     with pytest.raises(InputError, match="map_kind_weights"):
         TrainConfig.from_dict({"map_kinds": ["random", "maze"]})
+    for bad in ([["forest", 32, 16]], [[10, 0.3]], [[10, 1.5, 8]], [["maze", 32, 0]]):
+        with pytest.raises(InputError, match="eval_cells"):
+            TrainConfig.from_dict({"eval_cells": bad})
+    TrainConfig.from_dict({"eval_cells": [[10, 0.3, 8], ["warehouse", 48, 32]]})
 
 def test_conv_activity_finds_a_dead_layer():
     import torch

@@ -172,6 +172,24 @@ def random_instance(
 
 
 MAP_KINDS = ("random", "maze", "warehouse")
+POGEMA_RANDOM_DENSITY = 0.2  # the random maps of POGEMA-style benchmarks
+
+
+def kind_instance(rng: np.random.Generator, kind: str, side: int, num_agents: int, max_tries: int = 100) -> Instance:
+    """A benchmark map of one of :data:`MAP_KINDS` with its default layout (random: density 0.2), agents placed."""
+    if kind not in MAP_KINDS:
+        raise ValueError(f"unknown map kind {kind!r}, not one of {list(MAP_KINDS)}")
+    for _ in range(max_tries):
+        if kind == "random":
+            grid = rng.random((side, side)) < POGEMA_RANDOM_DENSITY
+        elif kind == "maze":
+            grid = maze_grid(rng, side)
+        else:
+            grid = warehouse_grid(side)
+        placed = place_agents(rng, grid, num_agents)
+        if placed is not None:
+            return Instance(grid, *placed)
+    raise ValueError(f"could not place {num_agents} agents on a {kind} map of side {side}")
 
 
 @dataclass(frozen=True)

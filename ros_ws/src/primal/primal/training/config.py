@@ -98,8 +98,9 @@ class TrainConfig:
     """Rounds between quick success evaluations on fixed instances (0 = never)."""
     eval_instances: int = 20
     """Instances per evaluation cell."""
-    eval_cells: list[list[float]] = field(default_factory=lambda: [[10, 0.3, 4], [10, 0.3, 8], [20, 0.3, 8], [40, 0.1, 32]])
-    """Evaluation cells [side, density, agents]: a small subset of the paper's study."""
+    eval_cells: list[list] = field(default_factory=lambda: [[10, 0.3, 4], [10, 0.3, 8], [20, 0.3, 8], [40, 0.1, 32]])
+    """Evaluation cells: [side, density, agents] (the paper's random worlds, a small subset of its study),
+    or [kind, side, agents] with a kind of :data:`primal.instances.MAP_KINDS` (``scripts/bench_rescue.py``'s maps)."""
     demo_dirs: list[str] = field(default_factory=list)
     """Folders of pre-generated demonstration shards to draw imitation rounds from."""
     dagger_probability: float = 0.0
@@ -161,6 +162,8 @@ class TrainConfig:
             (self.team_share_max is None or 0 < self.team_share_max <= 1, "team_share_max must be in (0, 1]"),
             (set(self.map_kinds) <= set(MAP_KINDS) and len(self.map_kinds) >= 1,
              f"map_kinds must be a non-empty list of {list(MAP_KINDS)}, got {self.map_kinds}"),
+            (all(_eval_cell_ok(c) for c in self.eval_cells),
+             f"eval_cells must be [side, density, agents] or [kind, side, agents] with a kind of {list(MAP_KINDS)}, got {self.eval_cells}"),
             (len(self.map_kinds) == len(self.map_kind_weights) and all(w >= 0 for w in self.map_kind_weights)
              and sum(self.map_kind_weights) > 0, "map_kind_weights must be one non-negative weight per map kind, not all 0"),
         ]
@@ -180,6 +183,15 @@ class TrainConfig:
     def fingerprint(self) -> str:
         """The settings that define the experiment; a run resumes only under the same fingerprint."""
         return json.dumps({k: v for k, v in self.to_dict().items() if k not in RESUMABLE_CHANGES}, sort_keys=True)
+
+
+def _eval_cell_ok(cell) -> bool:
+    if not isinstance(cell, (list, tuple)) or len(cell) != 3:
+        return False
+    number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
+    if isinstance(cell[0], str):
+        return cell[0] in MAP_KINDS and all(number(v) and v >= 1 for v in cell[1:])
+    return all(number(v) for v in cell) and cell[0] >= 1 and 0 <= cell[1] < 1 and cell[2] >= 1
 
 
 # Fields a resumed run may change (recorded in config-history.yaml): schedule and

@@ -32,7 +32,7 @@ import yaml
 
 from ..blocking import BlockingJudge
 from ..grid import NUM_ACTIONS
-from ..instances import TrainingDistribution, random_instance
+from ..instances import MAP_KINDS, TrainingDistribution, kind_instance, random_instance
 from ..observation import ObservationBuilder, num_channels
 from ..policy.model_io import save_model
 from ..policy.network import PrimalNet
@@ -426,18 +426,21 @@ class Trainer:
         for mode, action_filter in (("greedy", "none"), ("sample", "none"), ("sample", "valid")):
             runner = PolicyRunner(self.net, self.model_metadata(), mode=mode, action_filter=action_filter)
             label = mode if action_filter == "none" else f"{mode}+{action_filter}"
-            for size, density, agents in self.cfg.eval_cells:
-                size, agents = int(size), int(agents)
-                rng = np.random.default_rng(12345 + size * 1000 + agents)  # the same instances every time
+            for first, second, agents in self.cfg.eval_cells:
+                kind = first if isinstance(first, str) else None  # else the paper's: [side, density, agents]
+                size, agents = int(second if kind else first), int(agents)
+                seed = 12345 + size * 1000 + agents  # the same instances every time
+                rng = np.random.default_rng([seed, MAP_KINDS.index(kind)] if kind else seed)
+                name = f"{kind}:{size}/{agents}" if kind else f"{size}/{second}/{agents}"
                 solved, steps = 0, []
                 for _ in range(self.cfg.eval_instances):
-                    inst = random_instance(rng, size, density, agents)
+                    inst = kind_instance(rng, kind, size, agents) if kind else random_instance(rng, size, second, agents)
                     res = run_episode(runner, inst.grid, inst.starts, inst.goals, max_steps=256, seed=int(rng.integers(1 << 31)))
                     solved += res.solved
                     steps.append(res.steps)
                 rows.append({
                     "round": self.round, "episodes": self.episodes, "wall_s": round(self.wall_s, 1), "mode": label,
-                    "cell": f"{size}/{density}/{agents}", "success": solved / self.cfg.eval_instances, "mean_steps": float(np.mean(steps)),
+                    "cell": name, "success": solved / self.cfg.eval_instances, "mean_steps": float(np.mean(steps)),
                 })
         self.net.train()
         return rows
