@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Copy a training run's current weights into models/ as the shipped model.
 
-    python scripts/ship_model.py RUN_DIR [--decision-mode sample] [--action-filter valid] [--temperature 1] [--temperature-clear 0.5] [--name primal]
+    python scripts/ship_model.py RUN_DIR [--decision-mode sample] [--action-filter valid] [--temperature 1] [--temperature-clear 0.5] [--temperature-goal 0.2] [--name primal]
 
 Writes models/<name>.safetensors (weights + network/observation config + the
 decision mode the planners should use by default + where it came from),
@@ -30,23 +30,27 @@ def main() -> None:
                     help="sampling temperature the planners use by default, in (0, 1] (1: the policy's own distribution)")
     ap.add_argument("--temperature-clear", type=float,
                     help="temperature of an agent with no obstacle in view (open floor), in (0, 1] (default: --temperature)")
+    ap.add_argument("--temperature-goal", type=float,
+                    help="temperature of an agent on its own goal, in (0, 1] (default: the one its view gives)")
     ap.add_argument("--name", default="primal")
     args = ap.parse_args()
     net, meta = load_model(args.run_dir / "model.safetensors")
     meta["decision_mode"] = args.decision_mode
     meta["action_filter"] = args.action_filter
     clear = args.temperature if args.temperature_clear is None else args.temperature_clear
-    for flag, value in (("--temperature", args.temperature), ("--temperature-clear", clear)):
-        if not 0 < value <= 1:
+    for flag, value in (("--temperature", args.temperature), ("--temperature-clear", clear), ("--temperature-goal", args.temperature_goal)):
+        if value is not None and not 0 < value <= 1:
             ap.error(f"{flag} must be in (0, 1], got {value}")
     meta["temperature"], meta["temperature_clear"] = args.temperature, clear
+    if args.temperature_goal is not None:
+        meta["temperature_goal"] = args.temperature_goal
     out = ROOT / "models"
     out.mkdir(exist_ok=True)
     save_model(out / f"{args.name}.safetensors", net, {k: v for k, v in meta.items() if k != "net"})
     shutil.copy(args.run_dir / "config.yaml", out / f"{args.name}.config.yaml")
     if (args.run_dir / "curves.png").exists():
         shutil.copy(args.run_dir / "curves.png", out / f"{args.name}.curves.png")
-    print(f"shipped {args.run_dir} (round {meta['training']['round']}, {meta['training']['episodes']} episodes) as {out / args.name}.safetensors, decision mode {args.decision_mode}, action filter {args.action_filter}, temperature {args.temperature} (clear view {clear})")
+    print(f"shipped {args.run_dir} (round {meta['training']['round']}, {meta['training']['episodes']} episodes) as {out / args.name}.safetensors, decision mode {args.decision_mode}, action filter {args.action_filter}, temperature {args.temperature} (clear view {clear}, on goal {args.temperature_goal or 'as its view'})")
 
 
 if __name__ == "__main__":

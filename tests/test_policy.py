@@ -147,6 +147,28 @@ def test_agents_with_no_obstacle_in_view_draw_at_their_own_temperature(tmp_path)
     with pytest.raises(ValueError, match="temperature_clear"):
         PolicyRunner(net, mode="sample", temperature_clear=1.5)
 
+def test_agents_on_their_goal_draw_at_their_own_temperature(tmp_path):
+    from primal.observation import OBSTACLES
+
+    torch.manual_seed(6)
+    net = PrimalNet(SMALL)
+    rng = np.random.default_rng(3)
+    maps, vecs = np.zeros((3, 4, 10, 10), dtype=np.float32), rng.random((3, 3)).astype(np.float32) + 0.5
+    maps[:, OBSTACLES, 0, :] = 1.0  # walls in every view: the general temperature applies
+    vecs[0] = vecs[2] = 0.0  # agents 0 and 2 stand on their goals (goal distance 0)
+    maps[2, OBSTACLES] = 0.0  # agent 2's view is clear too: on goal wins
+    _, full = PolicyRunner(net, mode="sample").decide([0, 1, 2], maps, vecs)
+    _, mixed = PolicyRunner(net, mode="sample", temperature_clear=0.5, temperature_goal=0.25).decide([0, 1, 2], maps, vecs)
+    sharp = full[[0, 2]] ** 4 / (full[[0, 2]] ** 4).sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(mixed[[0, 2]], sharp, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(mixed[1], full[1], rtol=1e-5, atol=1e-7)
+    save_model(tmp_path / "m.safetensors", net, {"decision_mode": "sample", "temperature_goal": 0.3})
+    assert PolicyRunner.from_file(tmp_path / "m.safetensors").temperature_goal == 0.3
+    assert PolicyRunner(net, mode="sample").temperature_goal is None  # none given: the view's temperature
+    with pytest.raises(ValueError, match="temperature_goal"):
+        PolicyRunner(net, mode="sample", temperature_goal=0.0)
+
+
 def test_episode_paths_follow_the_rules():
     inst = random_instance(np.random.default_rng(3), 10, 0.2, 4)
     runner = PolicyRunner(PrimalNet(SMALL), mode="sample", seed=0)

@@ -58,14 +58,17 @@ class PolicyRunner:
     whose view is clear of obstacles (nothing outside the world in it either),
     out on open floor, draws at ``temperature_clear`` instead (None: the
     model's, else ``temperature``); where obstacles are in view, the full
-    draw is what gets agents out of dead ends.
+    draw is what gets agents out of dead ends.  An agent on its own goal
+    draws at ``temperature_goal`` (None: the model's, else the temperature its
+    view gives): success needs every agent on its goal at once, and a full draw
+    on goal steps off it now and then, however crowded the team.
     ``blocked`` False keeps
     every batch on the plain convolution path (the reference the tests compare with).
     """
 
     def __init__(self, net: PrimalNet, meta: dict | None = None, mode: str = "greedy", seed: int | None = None,
                  action_filter: str | None = None, blocked: bool | None = None, temperature: float | None = None,
-                 temperature_clear: float | None = None):
+                 temperature_clear: float | None = None, temperature_goal: float | None = None):
         if mode not in DECISION_MODES:
             raise ValueError(f"decision mode {mode!r} is not one of {DECISION_MODES}")
         action_filter = action_filter or (meta or {}).get("action_filter", "none")
@@ -74,11 +77,13 @@ class PolicyRunner:
         self.action_filter = action_filter
         temperature = float((meta or {}).get("temperature", 1.0) if temperature is None else temperature)
         clear = (meta or {}).get("temperature_clear", temperature) if temperature_clear is None else temperature_clear
-        for name, value in (("temperature", temperature), ("temperature_clear", clear)):
-            if not 0 < value <= 1:
+        goal = (meta or {}).get("temperature_goal") if temperature_goal is None else temperature_goal
+        for name, value in (("temperature", temperature), ("temperature_clear", clear), ("temperature_goal", goal)):
+            if value is not None and not 0 < value <= 1:
                 raise ValueError(f"{name} must be in (0, 1], got {value}")
         self.temperature = temperature
         self.temperature_clear = float(clear)
+        self.temperature_goal = None if goal is None else float(goal)
         self.net = net.eval()
         self.meta = meta or {}
         self.mode = mode
@@ -93,11 +98,12 @@ class PolicyRunner:
 
     @classmethod
     def from_file(cls, path=None, mode: str | None = None, seed: int | None = None, action_filter: str | None = None,
-                  temperature: float | None = None, temperature_clear: float | None = None) -> "PolicyRunner":
+                  temperature: float | None = None, temperature_clear: float | None = None,
+                  temperature_goal: float | None = None) -> "PolicyRunner":
         """Load a model file; ``mode``, ``action_filter`` and the temperatures None take what the model was shipped with."""
         net, meta = load_model(path)
         return cls(net, meta, mode or meta.get("decision_mode", "greedy"), seed, action_filter, temperature=temperature,
-                   temperature_clear=temperature_clear)
+                   temperature_clear=temperature_clear, temperature_goal=temperature_goal)
 
     def observation_builder(self, grid: np.ndarray) -> ObservationBuilder:
         return ObservationBuilder(grid, fov=self.net.config.fov, distance_cap=self.distance_cap,
@@ -146,9 +152,12 @@ class PolicyRunner:
         blocked = self.blocked and n >= BLOCKED_MIN_BATCH
         logits, _, _, (h, c) = self.net(torch.from_numpy(maps), torch.from_numpy(vectors), self._gather(keys), blocked=blocked)
         self._state.update(zip(keys, ((h, c, i) for i in range(n))))
-        if self.mode == "sample" and (self.temperature != 1.0 or self.temperature_clear != 1.0):
+        if self.mode == "sample" and (self.temperature != 1.0 or self.temperature_clear != 1.0 or self.temperature_goal is not None):
             clear = ~maps[:, OBSTACLES].any(axis=(1, 2))
-            logits = logits / torch.from_numpy(np.where(clear, self.temperature_clear, self.temperature).astype(np.float32))[:, None]
+            temperature = np.where(clear, self.temperature_clear, self.temperature)
+            if self.temperature_goal is not None:
+                temperature = np.where(vectors[:, 2] == 0, self.temperature_goal, temperature)  # distance 0: on goal
+            logits = logits / torch.from_numpy(temperature.astype(np.float32))[:, None]
         probs = torch.softmax(logits, dim=1).numpy().astype(np.float32)
         if self.action_filter == "valid" and valid is not None:
             probs = probs * valid
