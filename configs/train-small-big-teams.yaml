@@ -30,6 +30,7 @@ lr_decay: 7.5e-5
 grad_clip: 10.0
 rounds: 20000
 checkpoint_every: 50
+keep_snapshots: true
 eval_every: 400
 eval_instances: 20
 eval_cells: [[10, 0.3, 8], [20, 0.3, 8], [20, 0.3, 16], [40, 0.1, 64], [40, 0.1, 128], [maze, 32, 16]]

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Copy a training run's current weights into models/ as the shipped model.
 
-    python scripts/ship_model.py RUN_DIR [--decision-mode sample] [--action-filter valid] [--temperature 1] [--temperature-clear 0.5] [--temperature-goal 0.2] [--name primal]
+    python scripts/ship_model.py RUN_DIR [--decision-mode sample] [--action-filter valid] [--temperature 1] [--temperature-clear 0.5] [--temperature-goal 0.2] [--average-rounds 250:400] [--name primal]
 
 Writes models/<name>.safetensors (weights + network/observation config + the
 decision mode the planners should use by default + where it came from),
@@ -16,7 +16,7 @@ import argparse
 import shutil
 from pathlib import Path
 
-from primal.policy.model_io import load_model, save_model
+from primal.policy.model_io import average_models, load_model, save_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,9 +32,22 @@ def main() -> None:
                     help="temperature of an agent with no obstacle in view (open floor), in (0, 1] (default: --temperature)")
     ap.add_argument("--temperature-goal", type=float,
                     help="temperature of an agent on its own goal, in (0, 1] (default: the one its view gives)")
+    ap.add_argument("--average-rounds", metavar="FIRST:LAST",
+                    help="ship the mean weights of the run's snapshots (RUN/snapshots, keep_snapshots: true) of rounds FIRST..LAST")
     ap.add_argument("--name", default="primal")
+    ap.add_argument("--out", type=Path, default=ROOT / "models", help="folder to write to (default: models/)")
     args = ap.parse_args()
-    net, meta = load_model(args.run_dir / "model.safetensors")
+    if args.average_rounds:
+        try:
+            first, last = (int(v) for v in args.average_rounds.split(":"))
+        except ValueError:
+            ap.error(f"--average-rounds takes FIRST:LAST, got {args.average_rounds!r}")
+        files = sorted(f for f in (args.run_dir / "snapshots").glob("round-*.safetensors") if first <= int(f.stem[6:]) <= last)
+        if not files:
+            ap.error(f"no snapshots of rounds {first}-{last} in {args.run_dir / 'snapshots'}")
+        net, meta = average_models(files)
+    else:
+        net, meta = load_model(args.run_dir / "model.safetensors")
     meta["decision_mode"] = args.decision_mode
     meta["action_filter"] = args.action_filter
     clear = args.temperature if args.temperature_clear is None else args.temperature_clear
@@ -44,13 +57,14 @@ def main() -> None:
     meta["temperature"], meta["temperature_clear"] = args.temperature, clear
     if args.temperature_goal is not None:
         meta["temperature_goal"] = args.temperature_goal
-    out = ROOT / "models"
+    out = args.out
     out.mkdir(exist_ok=True)
     save_model(out / f"{args.name}.safetensors", net, {k: v for k, v in meta.items() if k != "net"})
     shutil.copy(args.run_dir / "config.yaml", out / f"{args.name}.config.yaml")
     if (args.run_dir / "curves.png").exists():
         shutil.copy(args.run_dir / "curves.png", out / f"{args.name}.curves.png")
-    print(f"shipped {args.run_dir} (round {meta['training']['round']}, {meta['training']['episodes']} episodes) as {out / args.name}.safetensors, decision mode {args.decision_mode}, action filter {args.action_filter}, temperature {args.temperature} (clear view {clear}, on goal {args.temperature_goal or 'as its view'})")
+    averaged = f", the mean of rounds {meta['averaged_rounds']}" if args.average_rounds else ""
+    print(f"shipped {args.run_dir} (round {meta['training']['round']}{averaged}, {meta['training']['episodes']} episodes) as {out / args.name}.safetensors, decision mode {args.decision_mode}, action filter {args.action_filter}, temperature {args.temperature} (clear view {clear}, on goal {args.temperature_goal or 'as its view'})")
 
 
 if __name__ == "__main__":

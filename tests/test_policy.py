@@ -8,7 +8,7 @@ import torch
 
 from primal.errors import InputError
 from primal.instances import random_instance
-from primal.policy.model_io import load_model, save_model
+from primal.policy.model_io import average_models, load_model, save_model
 from primal.policy.network import NetConfig, PrimalNet, count_parameters
 from primal.policy.rollout import PolicyRunner, paper_step_cap, run_episode
 
@@ -167,6 +167,15 @@ def test_agents_on_their_goal_draw_at_their_own_temperature(tmp_path):
     assert PolicyRunner(net, mode="sample").temperature_goal is None  # none given: the view's temperature
     with pytest.raises(ValueError, match="temperature_goal"):
         PolicyRunner(net, mode="sample", temperature_goal=0.0)
+
+
+def test_averaging_models_of_different_networks_fails_naming_the_file(tmp_path):
+    save_model(tmp_path / "a.safetensors", PrimalNet(SMALL))
+    save_model(tmp_path / "b.safetensors", PrimalNet(NetConfig(conv1=8, conv2=16, hidden=32, lstm=8)))
+    with pytest.raises(InputError, match="b.safetensors.*differs"):
+        average_models([tmp_path / "a.safetensors", tmp_path / "b.safetensors"])
+    with pytest.raises(InputError, match="no model files"):
+        average_models([])
 
 
 def test_episode_paths_follow_the_rules():

@@ -3,6 +3,7 @@
 import csv
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,8 @@ import yaml
 from primal.instances import TrainingDistribution
 from primal.policy.model_io import load_model
 from primal.training.demos import expert_demo, load_shard, save_shard
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def make_shard(path, count=6):
@@ -56,7 +59,7 @@ def test_train_resume_and_curves(tmp_path):
         "imitation_probability": 0.5, "imitation_warmup_rounds": 1, "imitation_batch": 3,
         "demo_dirs": [str(tmp_path / "demos")], "demo_workers": 0,
         "rounds": 4, "checkpoint_every": 2, "eval_every": 4, "eval_instances": 1, "eval_cells": [[10, 0.2, 2], ["maze", 16, 2]],
-        "learning_rate": 1e-3,
+        "learning_rate": 1e-3, "keep_snapshots": True,
     }
     (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
     run = tmp_path / "run"
@@ -75,6 +78,17 @@ def test_train_resume_and_curves(tmp_path):
     assert {e["cell"] for e in evals} == {"10/0.2/2", "maze:16/2"}
     net, meta = load_model(run / "model.safetensors")
     assert net.config.hidden == 16 and meta["training"]["round"] == 4
+    # Every checkpoint's model is kept; ship_model averages a range of them (SWA).
+    snaps = sorted(p.name for p in (run / "snapshots").iterdir())
+    assert snaps == ["round-00002.safetensors", "round-00004.safetensors"]
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "ship_model.py"), str(run), "--average-rounds", "1:4",
+                        "--decision-mode", "sample", "--out", str(tmp_path / "shipped")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    shipped, shipped_meta = load_model(tmp_path / "shipped" / "primal.safetensors")
+    a, b = (load_model(run / "snapshots" / s)[0].state_dict() for s in snaps)
+    for k, v in shipped.state_dict().items():
+        assert torch.allclose(v, (a[k] + b[k]) / 2, atol=1e-6), k
+    assert shipped_meta["averaged_rounds"] == [2, 4] and shipped_meta["decision_mode"] == "sample"
     health = list(csv.DictReader(open(run / "health.csv")))
     assert [int(h["round"]) for h in health] == [2, 4]
     assert all(len(h["conv_alive"].split()) == 7 and 0 < float(h["conv_alive_min"]) <= 1 for h in health)

@@ -86,3 +86,24 @@ def load_model(path: str | os.PathLike | None = None) -> tuple[PrimalNet, dict]:
     net.load_state_dict(state)
     net.eval()
     return net, meta
+
+
+def average_models(paths: list[str | os.PathLike]) -> tuple[PrimalNet, dict]:
+    """The mean of several model files' weights (stochastic weight averaging, Izmailov et al. 2018).
+
+    Snapshots of one run a few hundred rounds apart lie in one basin: their
+    average decides more steadily than any one of them (``scripts/ship_model.py
+    --average``; the model card has the measurement).  Returns the averaged
+    network and the last file's metadata, with ``averaged_rounds`` added."""
+    if not paths:
+        raise InputError("average", "no model files to average")
+    loaded = [(os.fspath(p), *load_model(p)) for p in paths]
+    first_path, net, meta = loaded[0]
+    for path, other, _ in loaded[1:]:
+        if other.config != net.config:
+            raise InputError(path, f"network {other.config.to_dict()} differs from {first_path}'s {net.config.to_dict()}")
+    states = [other.state_dict() for _, other, _ in loaded]
+    net.load_state_dict({k: sum(s[k] for s in states) / len(states) for k in states[0]})
+    meta = dict(loaded[-1][2])
+    meta["averaged_rounds"] = [m.get("training", {}).get("round") for _, _, m in loaded]
+    return net.eval(), meta

@@ -94,6 +94,9 @@ class TrainConfig:
     """Training rounds to run (a round = num_envs episodes, RL or imitation)."""
     checkpoint_every: int = 50
     """Rounds between checkpoints (model file, curves, plot)."""
+    keep_snapshots: bool = False
+    """Also keep each checkpoint's model file as ``snapshots/round-NNNNN.safetensors``, for choosing
+    rounds afterwards and averaging them (``scripts/ship_model.py --average``)."""
     eval_every: int = 100
     """Rounds between quick success evaluations on fixed instances (0 = never)."""
     eval_instances: int = 20
@@ -197,6 +200,6 @@ def _eval_cell_ok(cell) -> bool:
 # Fields a resumed run may change (recorded in config-history.yaml): schedule and
 # bookkeeping, plus the data-collection knobs that a curriculum adjusts.
 RESUMABLE_CHANGES = frozenset({
-    "rounds", "checkpoint_every", "eval_every", "eval_instances", "eval_cells", "demo_workers", "torch_threads",
+    "rounds", "checkpoint_every", "keep_snapshots", "eval_every", "eval_instances", "eval_cells", "demo_workers", "torch_threads",
     "demo_dirs", "dagger_probability", "dagger_max_prefix", "imitation_probability", "imitation_warmup_rounds",
 })

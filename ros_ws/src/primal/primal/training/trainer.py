@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -179,6 +180,9 @@ class Trainer:
         torch.save(ck, tmp)
         os.replace(tmp, self.checkpoint_path)
         save_model(self.run_dir / "model.safetensors", self.net, self.model_metadata())
+        if self.cfg.keep_snapshots:
+            (self.run_dir / "snapshots").mkdir(exist_ok=True)
+            shutil.copy(self.run_dir / "model.safetensors", self.run_dir / "snapshots" / f"round-{self.round:05d}.safetensors")
         self._log_health()
         from .curves import plot_curves
 
