@@ -31,7 +31,7 @@ grad_clip: 10.0
 rounds: 20000
 checkpoint_every: 50
 keep_snapshots: true
-eval_every: 400
+eval_every: 1000
 eval_instances: 20
 eval_cells: [[10, 0.3, 8], [20, 0.3, 8], [20, 0.3, 16], [40, 0.1, 64], [40, 0.1, 128], [maze, 32, 16]]
 dagger_probability: 0.3

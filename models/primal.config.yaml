@@ -1,4 +1,4 @@
-seed: 6
+seed: 7
 net:
   conv1: 32
   conv2: 64
@@ -12,7 +12,7 @@ distance_cap: 75.0
 num_envs: 3
 num_agents:
 - 4
-- 48
+- 128
 team_share_max: 0.15
 sizes:
 - 10
@@ -30,8 +30,8 @@ map_kinds:
 - maze
 - warehouse
 map_kind_weights:
-- 0.6
-- 0.2
+- 0.5
+- 0.3
 - 0.2
 imitation_probability: 0.5
 imitation_batch: 4
@@ -43,7 +43,7 @@ expert_time_limit: 3.0
 episode_length: 256
 update_every: 128
 gamma: 0.95
-learning_rate: 0.0005
+learning_rate: 0.0002
 lr_decay: 7.5e-05
 value_weight: 0.5
 entropy_weight: 0.01
@@ -53,7 +53,8 @@ imitation_valid_weight: 0.0
 grad_clip: 10.0
 rounds: 20000
 checkpoint_every: 50
-eval_every: 400
+keep_snapshots: true
+eval_every: 1000
 eval_instances: 20
 eval_cells:
 - - 10
@@ -68,9 +69,15 @@ eval_cells:
 - - 40
   - 0.1
   - 64
+- - 40
+  - 0.1
+  - 128
+- - maze
+  - 32
+  - 16
 demo_dirs: []
 dagger_probability: 0.3
 dagger_max_prefix: 64
 demo_workers: 1
 torch_threads: 1
-init_from: models/training/small-v5/checkpoint.pt
+init_from: models/training/small-v6/round400.safetensors
