@@ -9,7 +9,7 @@ import pytest
 
 from mapf_bruteforce import optimal
 from primal.errors import InputError
-from primal.planners import cbs, odrm, prioritized
+from primal.planners import cbs, lacam, odrm, prioritized
 from primal.planners.astar import INF, Constraints, DistanceCache, astar, distance_cache, space_time_astar
 from primal.plans import sum_of_costs, validate_plan
 
@@ -185,6 +185,26 @@ def test_time_limit_is_honoured(name):
     # At most 0.1 s past the limit, not counting time spent waiting for a core on a loaded machine.
     waited = max(0.0, wall - cpu)
     assert wall <= 1.1 + waited and r.runtime_s <= 1.1 + waited
+
+
+def test_searches_pause_the_garbage_collector_and_restore_it(monkeypatch):
+    """A full collection mid-search would overrun the time limit; the collector must come back after."""
+    import gc
+
+    from primal.planners import base
+
+    states = []
+    check = base.Budget.check
+    monkeypatch.setattr(base.Budget, "check", lambda self: (states.append(gc.isenabled()), check(self))[1])
+    grid, starts, goals = hard_instance()
+    for planner in (cbs, lacam, odrm, prioritized):
+        states.clear()
+        planner.plan(grid, starts, goals, time_limit=0.2)
+        assert states and not any(states), planner.__name__
+        assert gc.isenabled(), planner.__name__
+        with pytest.raises(InputError):
+            planner.plan(grid, [(0, 0)], [(9, 9)])
+        assert gc.isenabled(), planner.__name__
 
 
 def test_every_planner_checks_its_input():

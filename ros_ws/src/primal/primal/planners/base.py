@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import gc
 import threading
 import time
 from collections.abc import Sequence
@@ -30,6 +32,40 @@ class PlanResult:
     paths: list[list[Cell]] = field(default_factory=list)
     runtime_s: float = 0.0
     expanded: int = 0
+
+
+_gc_lock = threading.Lock()
+_gc_pausers = 0
+_gc_was_enabled = False
+
+
+def gc_paused(plan_fn):
+    """Run a planner with the cyclic garbage collector paused.
+
+    A full collection over a search's millions of nodes stalls the search for
+    50-150 ms between two budget checks, more than the 0.1 s a time limit may
+    be overrun.  Reference counting still frees acyclic garbage; the first of
+    concurrent searches (they may run in several threads) pauses the
+    collector and the last one restores it.
+    """
+
+    @functools.wraps(plan_fn)
+    def wrapper(*args, **kwargs):
+        global _gc_pausers, _gc_was_enabled
+        with _gc_lock:
+            if _gc_pausers == 0:
+                _gc_was_enabled = gc.isenabled()
+                gc.disable()
+            _gc_pausers += 1
+        try:
+            return plan_fn(*args, **kwargs)
+        finally:
+            with _gc_lock:
+                _gc_pausers -= 1
+                if _gc_pausers == 0 and _gc_was_enabled:
+                    gc.enable()
+
+    return wrapper
 
 
 class Timeout(Exception):

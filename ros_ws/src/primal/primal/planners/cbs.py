@@ -46,7 +46,7 @@ from itertools import count
 import numpy as np
 
 from .astar import Constraints, DistanceCache, joint_space_time_astar, space_time_astar
-from .base import Budget, PlanResult, Timeout, prepare
+from .base import Budget, gc_paused, PlanResult, Timeout, prepare
 
 # Share of the CPU the no-solution prover gets: it sleeps this many times as
 # long as it just worked.
@@ -364,6 +364,7 @@ def _prover(grid, starts, goals, budget: Budget, stop: threading.Event, proved: 
         proved.set()
 
 
+@gc_paused
 def plan(
     grid: np.ndarray,
     starts,

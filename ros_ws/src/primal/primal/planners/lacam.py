@@ -44,7 +44,7 @@ from collections import deque
 import numpy as np
 
 from .astar import distance_cache
-from .base import Budget, PlanResult, Timeout, check_instance
+from .base import Budget, gc_paused, PlanResult, Timeout, check_instance
 from .pibt import PIBT, distance_tables
 
 
@@ -69,6 +69,7 @@ class _Node:
         self.tree: deque = deque([()])
 
 
+@gc_paused
 def plan(
     grid: np.ndarray,
     starts,

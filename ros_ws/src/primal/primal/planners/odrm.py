@@ -68,7 +68,7 @@ import numpy as np
 
 from ..plans import sum_of_costs, trim_paths
 from .astar import INF, DistanceCache, distance_cache
-from .base import Budget, PlanResult, Timeout, prepare
+from .base import Budget, gc_paused, PlanResult, Timeout, prepare
 
 FINISHED = -1
 DONE = (-1,)  # open-list marker of "a known plan finishes from this node"
@@ -510,6 +510,7 @@ def search(grid: np.ndarray, starts, goals, epsilon: float, budget: Budget) -> P
     return PlanResult(True, None, trim_paths(paths, goals), budget.elapsed(), shared.expanded)
 
 
+@gc_paused
 def plan(
     grid: np.ndarray, starts, goals, time_limit: float = 60.0, epsilon: float = 1.0, fallback: bool = True, **_opts
 ) -> PlanResult:

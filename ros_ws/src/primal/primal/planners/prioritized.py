@@ -12,11 +12,12 @@ from __future__ import annotations
 import numpy as np
 
 from .astar import Constraints, space_time_astar
-from .base import Budget, PlanResult, Timeout, prepare
+from .base import Budget, gc_paused, PlanResult, Timeout, prepare
 
 _PROVER_EPSILON = 1000.0
 
 
+@gc_paused
 def plan(grid: np.ndarray, starts, goals, time_limit: float = 60.0, prove: bool = True, **_opts) -> PlanResult:
     """Prioritized plan in index order; ``prove=False`` skips the check after a failure."""
     budget = Budget(time_limit)
