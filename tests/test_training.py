@@ -130,6 +130,21 @@ def test_train_resume_and_curves(tmp_path):
     assert not torch.equal(fork.net.conv[0].weight[:, 4], before)
 
 
+def test_rl_updates_learn_from_a_drawn_subset_of_a_big_team(tmp_path):
+    from primal.training.config import TrainConfig
+    from primal.training.trainer import Trainer
+
+    base = {"seed": 5, "net": {"conv1": 8, "conv2": 8, "goal_features": 4, "hidden": 16, "lstm": 8},
+            "sizes": [10], "size_weights": [1.0], "num_agents": 4, "num_envs": 2, "episode_length": 8, "update_every": 4,
+            "demo_workers": 0, "imitation_probability": 0.0}
+    for limit, seen in ((0, 8), (3, 3), (20, 8)):
+        trainer = Trainer(TrainConfig.from_dict({**base, "rl_update_agents": limit}), tmp_path / f"run-{limit}")
+        shapes, update = [], trainer._rl_update
+        trainer._rl_update = lambda seg, state: (shapes.append((seg.maps.shape[1], seg.returns.shape[1], state[0].shape[0])), update(seg, state))[1]
+        trainer.rl_round()
+        assert shapes and all(s == (seen,) * 3 for s in shapes), (limit, shapes)
+
+
 def test_team_sizes_drawn_log_uniformly_within_the_free_space_cap():
     from primal.instances import TrainingDistribution
 

@@ -78,6 +78,10 @@ class TrainConfig:
     """Steps between gradient updates (the paper: 128)."""
     gamma: float = 0.95
     """Discount factor (the paper: 0.95)."""
+    rl_update_agents: int = 0
+    """Most agents per RL gradient update, drawn afresh each segment (0 = all, as the paper): the
+    rollout still steps every agent, but a 256-agent world would otherwise cost 4x a 64-agent one
+    in backward passes."""
     learning_rate: float = 2e-5
     """Nadam learning rate at the start (the paper: 2e-5)."""
     lr_decay: float = 5e-5
@@ -163,6 +167,7 @@ class TrainConfig:
              or isinstance(self.num_agents, list) and len(self.num_agents) == 2 and 1 <= self.num_agents[0] <= self.num_agents[1],
              "num_agents must be a positive number or a [min, max] range"),
             (self.team_share_max is None or 0 < self.team_share_max <= 1, "team_share_max must be in (0, 1]"),
+            (self.rl_update_agents >= 0, "rl_update_agents must be 0 (all) or a positive number"),
             (set(self.map_kinds) <= set(MAP_KINDS) and len(self.map_kinds) >= 1,
              f"map_kinds must be a non-empty list of {list(MAP_KINDS)}, got {self.map_kinds}"),
             (all(_eval_cell_ok(c) for c in self.eval_cells),

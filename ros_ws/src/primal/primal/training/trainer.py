@@ -405,15 +405,19 @@ class Trainer:
             for k in range(len(rewards) - 1, -1, -1):
                 running = rewards[k] + cfg.gamma * running * (1.0 - terminal[k])
                 returns[k] = running
+            keep = slice(None)
+            if 0 < cfg.rl_update_agents < b:
+                keep = np.sort(self.rng.choice(b, cfg.rl_update_agents, replace=False))
             seg = Segment(
-                maps=torch.from_numpy(np.array(buf["maps"])),
-                vectors=torch.from_numpy(np.array(buf["vectors"])),
-                actions=torch.from_numpy(np.array(buf["actions"], dtype=np.int64)),
-                mask=torch.from_numpy(np.array(buf["mask"])),
-                valid=torch.from_numpy(np.array(buf["valid"])),
-                returns=torch.from_numpy(returns.astype(np.float32)),
-                blocking=torch.from_numpy(np.array(buf["blocking"])),
+                maps=torch.from_numpy(np.array(buf["maps"])[:, keep]),
+                vectors=torch.from_numpy(np.array(buf["vectors"])[:, keep]),
+                actions=torch.from_numpy(np.array(buf["actions"], dtype=np.int64)[:, keep]),
+                mask=torch.from_numpy(np.array(buf["mask"])[:, keep]),
+                valid=torch.from_numpy(np.array(buf["valid"])[:, keep]),
+                returns=torch.from_numpy(returns[:, keep].astype(np.float32)),
+                blocking=torch.from_numpy(np.array(buf["blocking"])[:, keep]),
             )
+            seg_state = tuple(s[keep] for s in seg_state)
             for k, v in self._rl_update(seg, seg_state).items():
                 stats.setdefault(k, []).append(v)
         self.episodes += cfg.num_envs
