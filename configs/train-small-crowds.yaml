@@ -2,8 +2,8 @@
 # on crowds: teams up to 256 agents (small-v7: 128), at most 20% of a world's free cells
 # (was 15%), and 40-worlds drawn more often. An RL update learns from at most 128 of a
 # round's agents (drawn afresh each segment), so a 256-agent world costs what a 128-agent one does.
-# small-v7 solved no 40x40 world with 256 agents
-# (paper: 19%), though 93% of its agents reached their goals: it never saw such a crowd.
+# small-v7 solved no 40x40 world with 256 agents (paper: 19%), though 93% of its agents
+# reached their goals: it never saw such a crowd.
 seed: 8
 init_from: models/training/small-v7/average-500-950.safetensors
 net: {conv1: 32, conv2: 64, goal_features: 12, hidden: 128, lstm: 128, fov: 10, distance_scale: 20.0, path_channel: true}
