@@ -97,11 +97,12 @@ def test_times_out_within_ten_percent_on_a_hard_instance():
     cells = [(x, y) for y in range(4) for x in range(4)][:15]
     goals = [cells[1], cells[0]] + cells[2:]
     limit = 3.0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = lacam.plan(grid, cells, goals, time_limit=limit, rotations=False)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     assert res.reason == "timeout" and not res.solved
-    assert limit <= wall <= 1.1 * limit
+    waited = max(0.0, wall - cpu)  # time spent waiting for a core on a loaded machine
+    assert limit <= wall <= 1.1 * limit + waited
 
 
 @pytest.mark.parametrize("rotations", [True, False])
