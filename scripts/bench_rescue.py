@@ -23,9 +23,9 @@ rescues per instance; median runtime.
 
 ``primal+rescue:H`` executes at most H planned steps per rescue, then hands
 back to the policy (the whole plan once the policy's step cap is reached);
-``primal+rescue:goals`` counts only new arrivals as progress, not the team's
-remaining distance at a new low (:class:`primal.rescue.Progress`); the two
-options combine (``primal+rescue:4:goals``).
+``primal+rescue:MODE`` sets the stall rule (:class:`primal.rescue.Progress`):
+``team`` (default), ``arrivals`` or ``agent``; the two options combine
+(``primal+rescue:4:agent``).
 
 A cell SPEC is ``SIDE/DENSITY/N[,N...]`` (paper random worlds) or
 ``KIND:SIDE/N[,N...]`` with KIND random (density 0.2), maze or warehouse.
@@ -102,13 +102,14 @@ def run_planner(name: str, inst: Instance, k: int, args, runner: PolicyRunner | 
         solved, paths = res.solved, res.paths
         out["policy_step_share"] = 1.0
     elif name.split(":")[0] == "primal+rescue":
-        # primal+rescue[:H][:goals]: at most H planned steps per rescue before the policy takes over
-        # again; "goals" counts only arrivals as progress (not the team's remaining distance).
+        # primal+rescue[:H][:MODE]: at most H planned steps per rescue before the policy takes over
+        # again; MODE is the stall rule (primal.rescue.Progress).
         options = name.split(":")[1:]
         horizon = next((int(o) for o in options if o.isdigit()), None)
+        modes = [o for o in options if not o.isdigit()]
         res = run_with_rescue(runner, inst.grid, inst.starts, inst.goals, cap, seed=args.seed + k,
                               stall_steps=args.stall_steps, time_limit=args.rescue_time_limit, horizon=horizon,
-                              progress_by_distance="goals" not in options)
+                              stall_rule=modes[0] if modes else "team")
         solved, paths = res.solved, res.paths
         out.update(policy_step_share=res.policy_step_share, rescues=len(res.rescues),
                    rescue_runtime_s=sum(r["runtime_s"] for r in res.rescues))

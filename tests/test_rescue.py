@@ -149,7 +149,7 @@ def test_a_long_walk_is_progress_and_pacing_is_a_stall():
     # A corridor 40 long: the agent walks east for 39 steps without arriving, then paces.
     grid = np.zeros((1, 40), dtype=bool)
     goal = [(39, 0)]
-    by_distance, by_arrivals = Progress(grid, stall_steps=8), Progress(grid, stall_steps=8, distance=False)
+    by_distance, by_arrivals = Progress(grid, stall_steps=8), Progress(grid, stall_steps=8, mode="arrivals")
     for p in (by_distance, by_arrivals):
         p.restart(0, [(0, 0)], goal)
     walk = [by_distance.stalled(t, [(t, 0)], goal) for t in range(1, 39)]
@@ -160,3 +160,22 @@ def test_a_long_walk_is_progress_and_pacing_is_a_stall():
     # A changed team measures from its own state.
     by_distance.restart(60, [(10, 0)], goal)
     assert not by_distance.stalled(61, [(10, 0)], goal) and by_distance.stalled(68, [(10, 0)], goal)
+
+
+def test_the_agent_rule_calls_one_pacing_agent_a_stall_while_the_team_moves():
+    # Two corridors 40 long: agent 0 walks east all along its own, agent 1 paces at its start.
+    grid = np.zeros((3, 40), dtype=bool)
+    grid[1, :] = True
+    goals = [(39, 0), (39, 2)]
+    team, agent = Progress(grid, stall_steps=8), Progress(grid, stall_steps=8, mode="agent")
+    for p in (team, agent):
+        p.restart(0, [(0, 0), (5, 2)], goals)
+    states = [[(t, 0), (5 + t % 2, 2)] for t in range(1, 39)]
+    assert not any(team.stalled(t, s, goals) for t, s in enumerate(states, 1))
+    assert [agent.stalled(t, s, goals) for t, s in enumerate(states, 1)].index(True) == 8  # step 9: 8 after its low
+    # An agent on its goal is never stuck; a rescue starts every agent's count afresh.
+    agent.restart(40, [(39, 0), (6, 2)], goals)
+    assert not any(agent.stalled(t, [(39, 0), (7, 2)], goals) for t in range(41, 48))
+    assert agent.stalled(49, [(39, 0), (7, 2)], goals)
+    with pytest.raises(ValueError, match="progress mode"):
+        Progress(grid, 8, mode="distance")

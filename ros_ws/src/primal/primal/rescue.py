@@ -57,35 +57,51 @@ DEFAULT_STALL_STEPS = 32
 DEFAULT_RESCUE_TIME_LIMIT_S = 10.0
 
 
+PROGRESS_MODES = ("team", "arrivals", "agent")
+
+
 class Progress:
-    """Whether a team still makes progress: a new agent on its goal, or the team's remaining distance
-    (the sum of true distances to the goals on the static map) at a new low.
+    """Whether a team still makes progress, by one of three rules (``mode``):
 
-    Counting arrivals alone (``distance=False``) calls a lone agent on a long
-    way a stall: in a 32x32 maze that rule handed half of every solved
-    single-agent episode to the planner (``scripts/bench_rescue.py --planners
-    primal+rescue,primal+rescue:goals``)."""
+    * ``team`` (default): a new agent on its goal, or the team's remaining
+      distance (the sum of true distances to the goals on the static map) at
+      a new low;
+    * ``arrivals``: a new agent on its goal.  It calls a lone agent on a long
+      way a stall: in a 32x32 maze that rule handed half of every solved
+      single-agent episode to the planner (``scripts/bench_rescue.py
+      --planners primal+rescue,primal+rescue:arrivals``);
+    * ``agent``: every agent off its goal has come closer to it than ever
+      before (since the start or the last rescue) within the last
+      ``stall_steps`` steps.  Two agents locked head-on in a corridor stall
+      the team even while the others still move.
+    """
 
-    def __init__(self, grid: np.ndarray, stall_steps: int, distance: bool = True):
-        self.cache = distance_cache(grid) if distance else None
+    def __init__(self, grid: np.ndarray, stall_steps: int, mode: str = "team"):
+        if mode not in PROGRESS_MODES:
+            raise ValueError(f"progress mode must be one of {', '.join(PROGRESS_MODES)}, got {mode!r}")
+        self.cache = distance_cache(grid) if mode != "arrivals" else None
         self.stall_steps = stall_steps
+        self.mode = mode
         self.best = (0, 0)
         self.last = 0
+        self._agent_best = np.zeros(0, dtype=np.int64)  # mode "agent": each agent's lowest distance ...
+        self._agent_last = np.zeros(0, dtype=np.int64)  # ... and the step it reached it (or was on goal)
         self._dist: dict[int, list[int]] = {}  # the current goals' distance lists (a fleet's goals change)
 
-    def _measure(self, cells: Sequence[Cell], goals: Sequence[Cell]) -> tuple[int, int]:
-        on_goal = sum(tuple(c) == tuple(g) for c, g in zip(cells, goals))
-        if self.cache is None:
-            return on_goal, 0
+    def _distances(self, cells: Sequence[Cell], goals: Sequence[Cell]) -> np.ndarray:
         far = self.cache.size  # an unreachable goal counts once, as the longest way there is
-        remaining = 0
-        for c, g in zip(cells, goals):
+        out = np.empty(len(cells), dtype=np.int64)
+        for i, (c, g) in enumerate(zip(cells, goals)):
             v = self.cache.index(g)
             d = self._dist.get(v)
             if d is None:
                 d = self._dist[v] = self.cache.dist(v, keep=False)
-            remaining += min(d[self.cache.index(c)], far)
-        return on_goal, remaining
+            out[i] = min(d[self.cache.index(c)], far)
+        return out
+
+    def _measure(self, cells: Sequence[Cell], goals: Sequence[Cell]) -> tuple[int, int]:
+        on_goal = sum(tuple(c) == tuple(g) for c, g in zip(cells, goals))
+        return on_goal, 0 if self.cache is None else int(self._distances(cells, goals).sum())
 
     def restart(self, step: int, cells: Sequence[Cell], goals: Sequence[Cell]) -> None:
         """Measure progress from here on (the start, a rescue, a changed fleet)."""
@@ -93,9 +109,18 @@ class Progress:
             current = {self.cache.index(g) for g in goals}
             self._dist = {v: d for v, d in self._dist.items() if v in current}
         self.best, self.last = self._measure(cells, goals), step
+        if self.mode == "agent":
+            self._agent_best = self._distances(cells, goals)
+            self._agent_last = np.full(len(cells), step, dtype=np.int64)
 
     def stalled(self, step: int, cells: Sequence[Cell], goals: Sequence[Cell]) -> bool:
         """Record the state of ``step``; True when there was no progress for ``stall_steps`` steps."""
+        if self.mode == "agent":
+            d = self._distances(cells, goals)
+            better = (d < self._agent_best) | (d == 0)
+            self._agent_best = np.minimum(self._agent_best, d)
+            self._agent_last[better] = step
+            return bool(((step - self._agent_last) >= self.stall_steps).any())
         on_goal, remaining = self._measure(cells, goals)
         if on_goal > self.best[0] or remaining < self.best[1]:
             self.best, self.last = (max(on_goal, self.best[0]), min(remaining, self.best[1])), step
@@ -125,14 +150,14 @@ def run_with_rescue(
     stall_steps: int = DEFAULT_STALL_STEPS,
     time_limit: float = DEFAULT_RESCUE_TIME_LIMIT_S,
     horizon: int | None = None,
-    progress_by_distance: bool = True,
+    stall_rule: str = "team",
 ) -> RescueResult:
     """Run the policy and rescue it with LaCAM (see the module text).
 
     ``max_steps`` caps the policy's steps (a rescue's planned steps may go
     past it); ``time_limit`` bounds each LaCAM call; ``horizon`` limits the
     planned steps executed per rescue before the cap (None: the whole plan);
-    ``progress_by_distance`` False counts only arrivals as progress (see :class:`Progress`).
+    ``stall_rule`` is the :class:`Progress` mode that decides what a stall is.
     """
     if stall_steps < 1:
         raise ValueError(f"stall_steps must be at least 1, got {stall_steps}")
@@ -146,7 +171,7 @@ def run_with_rescue(
     rescues: list[dict] = []
     reason = None
     cells = lambda: [(int(x), int(y)) for x, y in world.positions]  # noqa: E731
-    progress = Progress(world.grid, stall_steps, progress_by_distance)
+    progress = Progress(world.grid, stall_steps, stall_rule)
     progress.restart(0, cells(), goals)
     stalled = False
     while not episode.solved:
