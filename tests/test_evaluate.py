@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from primal.errors import InputError
-from primal.evaluate import Cell, cell_instances, paper_cells, parse_cells
+from primal.evaluate import Cell, cell_instances, paper_cells, parse_cells, wilson_interval
 from primal.policy.model_io import save_model
 from primal.policy.network import NetConfig, PrimalNet
 
@@ -19,6 +19,15 @@ def test_cells_parse_and_paper_grid():
     assert max(c.agents for c in cells if c.size == 160) == 1024 and {c.density for c in cells} == {0.0, 0.1, 0.2, 0.3}
     with pytest.raises(InputError, match="SIZE:DENSITY"):
         parse_cells("10:0.3")
+
+
+def test_success_intervals_are_wilson_scores():
+    lo, hi = wilson_interval(9, 10)
+    assert abs(lo - 0.5958) < 1e-3 and abs(hi - 0.9821) < 1e-3
+    assert wilson_interval(0, 10)[0] == 0.0 and abs(wilson_interval(0, 10)[1] - 0.2775) < 1e-3
+    assert wilson_interval(100, 100)[1] == 1.0 and wilson_interval(0, 0) == (0.0, 1.0)
+    narrow, wide = wilson_interval(90, 100), wilson_interval(9, 10)
+    assert wide[0] < narrow[0] < 0.9 < narrow[1] < wide[1]
 
 
 def test_instances_are_the_same_for_every_run():
@@ -38,6 +47,7 @@ def test_eval_command_end_to_end(tmp_path):
     rows = {(x["cell"], x["planner"]): x for x in doc["results"]}
     assert set(rows) == {(c, p) for c in ("10/0.2/2", "10/0.2/4") for p in ("primal", "odrm:2", "lacam")}
     assert rows[("10/0.2/2", "lacam")]["success"] == 1.0  # instances are solvable by construction
+    assert rows[("10/0.2/2", "lacam")]["success_ci95"] == [round(v, 4) for v in wilson_interval(2, 2)]
     assert rows[("10/0.2/2", "odrm:2")]["mean_sum_of_costs"] >= rows[("10/0.2/2", "lacam")]["mean_sum_of_costs"] / 2
     assert "10/0.2/2" in r.stdout and (tmp_path / "eval.png").stat().st_size > 0
     # --resume skips what is done.

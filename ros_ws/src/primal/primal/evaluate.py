@@ -10,6 +10,7 @@ against team size per (side, density), with the paper's numbers beside ours.
 from __future__ import annotations
 
 import json
+import math
 import os
 import statistics
 import time
@@ -125,12 +126,31 @@ class PlannerSpec:
         return out
 
 
+def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (95% for z=1.96): honest at 0 and n successes,
+    where the normal approximation collapses to a point."""
+    if trials == 0:
+        return 0.0, 1.0
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == trials else min(1.0, centre + half)
+    return lo, hi
+
+
+def success_interval(row: dict) -> tuple[float, float]:
+    """A results row's 95% interval (rows written before it was stored included)."""
+    return wilson_interval(round(row["success"] * row["instances"]), row["instances"])
+
+
 def summarise(cell: Cell, planner: str, runs: list[dict]) -> dict:
     solved = [r for r in runs if r["solved"]]
     med = lambda xs: statistics.median(xs) if xs else None  # noqa: E731
     return {
         "cell": cell.key, "size": cell.size, "density": cell.density, "agents": cell.agents, "planner": planner,
         "instances": len(runs), "success": len(solved) / len(runs) if runs else 0.0,
+        "success_ci95": [round(v, 4) for v in wilson_interval(len(solved), len(runs))] if runs else None,
         "mean_makespan": statistics.fmean(r["makespan"] for r in solved) if solved else None,
         "mean_sum_of_costs": statistics.fmean(r["sum_of_costs"] for r in solved) if solved else None,
         "median_runtime_s": med([r["runtime_s"] for r in runs]),
@@ -210,9 +230,12 @@ def print_table(doc: dict) -> None:
         line = f"{c:<28}"
         for p in planners:
             r = by.get((c, p))
-            line += f"{pct(None if r is None else r['success']):>16}"
+            ci = None if r is None or not r["instances"] else success_interval(r)
+            text = pct(None if r is None else r["success"]) + (f" ({100 * ci[0]:.0f}-{100 * ci[1]:.0f})" if ci else "")
+            line += f"{text:>16}"
         line += f"{pct(paper):>14}"
         print(line)
+    print("success (95% Wilson interval over the cell's instances); paper: read off its plots, about +-3 points")
 
 
 def plot_study(doc: dict, path: str | os.PathLike) -> None:
@@ -228,9 +251,12 @@ def plot_study(doc: dict, path: str | os.PathLike) -> None:
     fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.4 * nrows), squeeze=False)
     for ax, (size, density) in zip(axes.flat, groups):
         for planner in dict.fromkeys(r["planner"] for r in rows):
-            pts = sorted((r["agents"], r["success"]) for r in rows if (r["size"], r["density"], r["planner"]) == (size, density, planner))
-            if pts:
-                ax.plot(*zip(*pts), marker="o", label=planner)
+            mine = sorted((r for r in rows if (r["size"], r["density"], r["planner"]) == (size, density, planner)), key=lambda r: r["agents"])
+            if mine:
+                ci = [success_interval(r) if r["instances"] else (r["success"],) * 2 for r in mine]
+                ys = [r["success"] for r in mine]
+                err = [[y - c[0] for y, c in zip(ys, ci)], [c[1] - y for y, c in zip(ys, ci)]]
+                ax.errorbar([r["agents"] for r in mine], ys, yerr=err, marker="o", capsize=3, label=planner)
         paper = paper_results.PRIMAL_SUCCESS.get((size, density))
         if paper:
             ax.plot(list(paper), list(paper.values()), "k--", marker="x", label="PRIMAL (paper)")
