@@ -145,6 +145,20 @@ def test_rl_updates_learn_from_a_drawn_subset_of_a_big_team(tmp_path):
         assert shapes and all(s == (seen,) * 3 for s in shapes), (limit, shapes)
 
 
+def test_a_run_with_a_wall_time_limit_stops_and_checkpoints_the_round_it_reached(tmp_path):
+    from primal.training.config import TrainConfig
+    from primal.training.trainer import Trainer
+
+    cfg = {"seed": 6, "net": {"conv1": 8, "conv2": 8, "goal_features": 4, "hidden": 16, "lstm": 8},
+           "sizes": [10], "size_weights": [1.0], "num_agents": 2, "num_envs": 1, "episode_length": 8, "update_every": 4,
+           "demo_workers": 0, "imitation_probability": 0.0, "rounds": 1000, "checkpoint_every": 50}
+    trainer = Trainer(TrainConfig.from_dict(cfg), tmp_path / "run")
+    trainer.run(progress=False, minutes=0.0)  # the limit is checked after each round: exactly one
+    assert trainer.round == 1
+    resumed = Trainer(TrainConfig.from_dict(cfg), tmp_path / "run")
+    assert resumed.round == 1 and len(list(csv.DictReader(open(tmp_path / "run" / "curves.csv")))) == 1
+
+
 def test_team_sizes_drawn_log_uniformly_within_the_free_space_cap():
     from primal.instances import TrainingDistribution
 

@@ -12,6 +12,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True, help="training config (YAML); see configs/")
     p.add_argument("--run-dir", required=True, help="folder for checkpoints, curves and the model; an existing run resumes")
     p.add_argument("--rounds", type=int, help="run this many more rounds (default: up to the config's 'rounds')")
+    p.add_argument("--minutes", type=float, help="stop after this many minutes of wall time (checkpointed), e.g. to compare runs at equal compute")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (for logs)")
     p.add_argument("--eval-only", action="store_true", help="evaluate the run's current weights on the fixed cells and exit")
 
@@ -35,6 +36,6 @@ def run(args: argparse.Namespace) -> int:
         for row in trainer.evaluate():
             print(f"{row['mode']:>7} {row['cell']:>12}: success {100 * row['success']:.0f}%  mean steps {row['mean_steps']:.1f}")
         return 0
-    trainer.run(args.rounds, progress=not args.no_progress)
+    trainer.run(args.rounds, progress=not args.no_progress, minutes=args.minutes)
     print(f"trained to round {trainer.round} ({trainer.episodes} episodes, {trainer.wall_s / 3600:.2f} h); model: {Path(args.run_dir) / 'model.safetensors'}")
     return 0

@@ -454,11 +454,14 @@ class Trainer:
         return rows
 
     # ----------------------------------------------------------------- main loop
-    def run(self, rounds: int | None = None, progress: bool = True) -> None:
+    def run(self, rounds: int | None = None, progress: bool = True, minutes: float | None = None) -> None:
+        """Train up to ``rounds`` more rounds (default: to the config's ``rounds``), or until ``minutes``
+        of wall time have passed in this call; either way the last round is checkpointed."""
         from tqdm import tqdm
 
         cfg = self.cfg
         target = cfg.rounds if rounds is None else self.round + rounds
+        deadline = None if minutes is None else time.monotonic() + 60.0 * minutes
         if cfg.demo_workers > 0 and cfg.imitation_probability > 0:
             self.stream = DemoStream(
                 cfg.demo_workers, cfg.seed + self.round, self.dist, cfg.expert_epsilon, cfg.expert_time_limit,
@@ -488,6 +491,8 @@ class Trainer:
                 if cfg.eval_every and self.round % cfg.eval_every == 0:
                     for r in self.evaluate():
                         self._append("eval.csv", EVAL_FIELDS, r)
+                if deadline is not None and time.monotonic() >= deadline:
+                    target = self.round
                 if self.round % cfg.checkpoint_every == 0 or self.round == target:
                     self.save_checkpoint()
         finally:
