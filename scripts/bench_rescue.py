@@ -14,11 +14,12 @@ of the row's cell solved (the same instances for all; ``n`` says how many);
 mean ratio of the planner's sum of costs to LaCAM's on the instances both
 solved; mean sum of costs over the planner's own solved instances; mean
 policy_step_share over solved instances (primal+rescue; 1 for primal) and
-rescues per instance; median runtime.
+rescues per instance; median runtime.  ``--json`` also keeps, per run, each
+rescue's step, agents off goal and planned steps executed (``rescued_at``).
 
     source scripts/env.sh
     python scripts/bench_rescue.py [--instances 5] [--model PATH] [--time-limit 60]
-        [--rescue-time-limit 10] [--stall-steps 32] [--cells default|quick|SPEC;...]
+        [--rescue-time-limit 10] [--stall-steps 32] [--policy-cap 0] [--cells default|quick|SPEC;...]
         [--planners primal,primal+rescue,lacam,odrm:10] [--json OUT.json]
 
 ``primal+rescue:H`` executes at most H planned steps per rescue, then hands
@@ -94,7 +95,7 @@ def parse_cells(spec: str) -> list[Cell]:
 
 
 def run_planner(name: str, inst: Instance, k: int, args, runner: PolicyRunner | None) -> dict:
-    cap = paper_step_cap(max(inst.grid.shape))
+    cap = args.policy_cap or paper_step_cap(max(inst.grid.shape))
     t0 = time.perf_counter()
     out: dict = {}
     if name == "primal":
@@ -112,7 +113,8 @@ def run_planner(name: str, inst: Instance, k: int, args, runner: PolicyRunner | 
                               stall_rule=modes[0] if modes else "team")
         solved, paths = res.solved, res.paths
         out.update(policy_step_share=res.policy_step_share, rescues=len(res.rescues),
-                   rescue_runtime_s=sum(r["runtime_s"] for r in res.rescues))
+                   rescue_runtime_s=sum(r["runtime_s"] for r in res.rescues),
+                   rescued_at=[{k: r[k] for k in ("step", "agents_off_goal", "planned_steps")} for r in res.rescues])
     elif name == "lacam":
         res = lacam.plan(inst.grid, inst.starts, inst.goals, time_limit=args.time_limit, seed=args.seed + k)
         solved, paths = res.solved, res.paths
@@ -172,6 +174,7 @@ def main(argv=None) -> int:
     ap.add_argument("--time-limit", type=float, default=60.0, help="seconds per LaCAM / ODrM* instance (default 60, the paper's ODrM* timeout)")
     ap.add_argument("--rescue-time-limit", type=float, default=10.0, help="seconds per rescue's LaCAM call (default 10)")
     ap.add_argument("--stall-steps", type=int, default=32, help="steps without progress (a new agent on goal, or the remaining distance at a new low) that trigger a rescue (default 32)")
+    ap.add_argument("--policy-cap", type=int, default=0, help="the policy's step cap (default 0: the paper's, 256 steps up to 40-worlds)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1, help="torch threads for the policy (default 1)")
     ap.add_argument("--json", help="write every run's figures here")
@@ -195,7 +198,7 @@ def main(argv=None) -> int:
                 print(f"[{time.perf_counter() - t_all:7.1f}s] {cell.key:<20} {p:<14} #{k}: "
                       f"{'solved' if r['solved'] else 'failed'} in {r['runtime_s']:.2f}s{extra}", file=sys.stderr, flush=True)
     print(f"model: {args.model or 'shipped'}; {args.instances} instances per cell; time limit {args.time_limit:g}s; "
-          f"rescue: stall {args.stall_steps} steps, LaCAM limit {args.rescue_time_limit:g}s")
+          f"rescue: stall {args.stall_steps} steps, LaCAM limit {args.rescue_time_limit:g}s; policy cap {args.policy_cap or 'paper'}")
     print(table(cells, planners, runs))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
