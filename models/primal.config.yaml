@@ -1,4 +1,4 @@
-seed: 7
+seed: 9
 net:
   conv1: 32
   conv2: 64
@@ -12,16 +12,14 @@ distance_cap: 75.0
 num_envs: 3
 num_agents:
 - 4
-- 128
+- 64
 team_share_max: 0.15
 sizes:
 - 10
 - 20
 - 40
-- 70
 size_weights:
-- 2.0
-- 1.0
+- 4.0
 - 1.0
 - 1.0
 density_mode: 0.33
@@ -30,8 +28,8 @@ map_kinds:
 - maze
 - warehouse
 map_kind_weights:
-- 0.5
-- 0.3
+- 0.6
+- 0.2
 - 0.2
 imitation_probability: 0.5
 imitation_batch: 4
@@ -43,7 +41,8 @@ expert_time_limit: 3.0
 episode_length: 256
 update_every: 128
 gamma: 0.95
-learning_rate: 0.0002
+rl_update_agents: 0
+learning_rate: 0.0001
 lr_decay: 7.5e-05
 value_weight: 0.5
 entropy_weight: 0.01
@@ -54,30 +53,24 @@ grad_clip: 10.0
 rounds: 20000
 checkpoint_every: 50
 keep_snapshots: true
-eval_every: 1000
+eval_every: 0
 eval_instances: 20
 eval_cells:
+- - 10
+  - 0.3
+  - 4
 - - 10
   - 0.3
   - 8
 - - 20
   - 0.3
   - 8
-- - 20
-  - 0.3
-  - 16
 - - 40
   - 0.1
-  - 64
-- - 40
-  - 0.1
-  - 128
-- - maze
   - 32
-  - 16
 demo_dirs: []
-dagger_probability: 0.3
-dagger_max_prefix: 64
+dagger_probability: 0.7
+dagger_max_prefix: 128
 demo_workers: 1
 torch_threads: 1
-init_from: models/training/small-v6/round400.safetensors
+init_from: models/training/small-v7/average-500-950.safetensors

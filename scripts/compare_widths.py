@@ -4,7 +4,10 @@
 Issue 4 asks for the shipped width to be chosen by measured success.  This
 trains two runs side by side, from the same config and seed, that differ only
 in the network's widths: the shipped one (conv 32/64, hidden 128, LSTM 128)
-and the paper's (conv 128/256, hidden 512, LSTM 512).  They run at the same
+and the paper's (conv 128/256, hidden 512, LSTM 512), and with
+``--paper-learning-rate`` in the paper width's learning rate (at the recipe's
+5e-4 the paper width's imitation accuracy stayed at chance for 292 rounds;
+at 1e-4 it learned about as fast per round as the shipped width at 5e-4).  They run at the same
 time so that whatever else loads the machine loads both alike; each stops after
 ``--minutes`` of wall time (``primal train --minutes``).  Both are then
 evaluated on the same seeded instances (``primal eval``, sampled decisions
@@ -14,7 +17,7 @@ interval.
 
     source scripts/env.sh
     python scripts/compare_widths.py [--minutes 40] [--config configs/train-small.yaml]
-        [--cells "10:0.3:4,8;20:0.3:8;40:0.1:32"] [--instances 50] [--out runs/widths]
+        [--paper-learning-rate 1e-4] [--cells "10:0.3:4,8;20:0.3:8;40:0.1:32"] [--instances 50] [--out runs/widths]
 """
 
 from __future__ import annotations
@@ -39,6 +42,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=40.0, help="wall time of each run (default 40)")
     p.add_argument("--config", default=str(ROOT / "configs" / "train-small.yaml"), help="the recipe both runs share")
+    p.add_argument("--paper-learning-rate", type=float,
+                   help="the paper width's learning rate (default: the config's); at 5e-4 it did not learn in 292 rounds, at 1e-4 it did")
     p.add_argument("--cells", default="10:0.3:4,8;20:0.3:8;40:0.1:32", help="primal eval cells")
     p.add_argument("--instances", type=int, default=50, help="instances per cell (default 50)")
     p.add_argument("--out", default="runs/widths", help="folder of the two runs and the evaluations")
@@ -50,6 +55,8 @@ def main(argv=None) -> int:
     procs = {}
     for name, width in WIDTHS.items():
         cfg = {**base, "net": {**base.get("net", {}), **width}, "eval_every": 0}
+        if name == "paper" and args.paper_learning_rate:
+            cfg["learning_rate"] = args.paper_learning_rate
         (out / f"{name}.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
         log = open(out / f"{name}.log", "a", encoding="utf-8")
         procs[name] = subprocess.Popen(
@@ -73,13 +80,14 @@ def main(argv=None) -> int:
     from primal.policy.model_io import load_model
 
     cells = [r["cell"] for r in rows["shipped"][1]]
-    print(f"\n| width | parameters | rounds | training wall time | {' | '.join(cells)} |")
-    print("|---|---:|---:|---:|" + "---:|" * len(cells))
+    print(f"\n| width | parameters | learning rate | rounds | training wall time | {' | '.join(cells)} |")
+    print("|---|---:|---:|---:|---:|" + "---:|" * len(cells))
     for name, (curve, results) in rows.items():
         net, _ = load_model(out / name / "model.safetensors")
         params = sum(t.numel() for t in net.parameters())
         rates = " | ".join(f"{100 * r['success']:.0f}% ({100 * r['success_ci95'][0]:.0f}-{100 * r['success_ci95'][1]:.0f})" for r in results)
-        print(f"| {name} | {params / 1e6:.2f} M | {curve[-1]['round']} | {float(curve[-1]['wall_s']) / 60:.1f} min | {rates} |")
+        lr = yaml.safe_load(open(out / f"{name}.yaml", encoding="utf-8"))["learning_rate"]
+        print(f"| {name} | {params / 1e6:.2f} M | {lr:g} | {curve[-1]['round']} | {float(curve[-1]['wall_s']) / 60:.1f} min | {rates} |")
     return 0
 
 
