@@ -85,7 +85,8 @@ def main(argv=None) -> int:
     for name, (curve, results) in rows.items():
         net, _ = load_model(out / name / "model.safetensors")
         params = sum(t.numel() for t in net.parameters())
-        rates = " | ".join(f"{100 * r['success']:.0f}% ({100 * r['success_ci95'][0]:.0f}-{100 * r['success_ci95'][1]:.0f})" for r in results)
+        rates = " | ".join(f"{100 * r['success']:.0f}% ({100 * r['success_ci95'][0]:.0f}-{100 * r['success_ci95'][1]:.0f})"
+                           if r["instances"] else "skipped (0% on a smaller team)" for r in results)
         lr = yaml.safe_load(open(out / f"{name}.yaml", encoding="utf-8"))["learning_rate"]
         print(f"| {name} | {params / 1e6:.2f} M | {lr:g} | {curve[-1]['round']} | {float(curve[-1]['wall_s']) / 60:.1f} min | {rates} |")
     return 0
