@@ -53,3 +53,16 @@ def test_eval_command_end_to_end(tmp_path):
     # --resume skips what is done.
     r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and len(json.loads(out.read_text())["results"]) == 6
+
+
+def test_a_planner_spec_names_the_whole_decision_rule(tmp_path):
+    from primal.evaluate import PlannerSpec
+
+    model = tmp_path / "m.safetensors"
+    save_model(model, PrimalNet(NetConfig(conv1=8, conv2=8, hidden=16, goal_features=4, lstm=8)), {"temperature_clear": 0.5})
+    runner = PlannerSpec("primal:sample:valid:1:0.4::0.2", str(model), {}, 0).runner
+    assert (runner.mode, runner.action_filter, runner.temperature, runner.temperature_clear) == ("sample", "valid", 1.0, 0.4)
+    assert runner.temperature_goal is None and runner.yield_blocking == 0.2
+    assert PlannerSpec("primal", str(model), {}, 0).runner.yield_blocking is None  # the model's rule: no yielding
+    with pytest.raises(InputError, match="--planners.*yield_blocking"):
+        PlannerSpec("primal:sample:valid:1:0.5::1.5", str(model), {}, 0)

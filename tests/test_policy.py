@@ -169,6 +169,35 @@ def test_agents_on_their_goal_draw_at_their_own_temperature(tmp_path):
         PolicyRunner(net, mode="sample", temperature_goal=0.0)
 
 
+def test_an_agent_on_its_goal_that_blocks_gives_way_while_it_has_another_move(tmp_path):
+    torch.manual_seed(7)
+    net = PrimalNet(SMALL)
+    with torch.no_grad():
+        net.policy.bias[:] = torch.tensor([6.0, 0.0, 0.0, 0.0, 0.0])  # mostly stay
+        net.blocking.bias.fill_(9.0)  # predicts "blocking" for every agent
+    rng = np.random.default_rng(5)
+    maps, vecs = rng.random((3, 4, 10, 10)).astype(np.float32), rng.random((3, 3)).astype(np.float32) + 0.5
+    vecs[0] = vecs[1] = 0.0  # agents 0 and 1 on their goals; agent 2 is not
+    valid = np.ones((3, 5), dtype=bool)
+    valid[1, 1:] = False  # agent 1 has no move but to stay
+    plain = PolicyRunner(net, mode="greedy", action_filter="valid")
+    acts, full = plain.decide([0, 1, 2], maps, vecs, valid=valid)
+    assert acts.tolist() == [0, 0, 0]
+    giving = PolicyRunner(net, mode="greedy", action_filter="valid", yield_blocking=0.5)
+    acts, probs = giving.decide([0, 1, 2], maps, vecs, valid=valid)
+    assert acts[0] != 0 and acts[1:].tolist() == [0, 0]
+    np.testing.assert_allclose(probs[0], np.r_[0.0, full[0, 1:] / full[0, 1:].sum()], rtol=1e-5)
+    np.testing.assert_allclose(probs[1:], full[1:], rtol=1e-6)
+    with torch.no_grad():
+        net.blocking.bias.fill_(-9.0)  # nobody blocks: the rule changes nothing
+    np.testing.assert_allclose(giving.decide([0, 1, 2], maps, vecs, valid=valid)[1], plain.decide([0, 1, 2], maps, vecs, valid=valid)[1], rtol=1e-6)
+    save_model(tmp_path / "m.safetensors", net, {"yield_blocking": 0.2})
+    assert PolicyRunner.from_file(tmp_path / "m.safetensors").yield_blocking == 0.2
+    assert PolicyRunner(net).yield_blocking is None
+    with pytest.raises(ValueError, match="yield_blocking"):
+        PolicyRunner(net, yield_blocking=1.0)
+
+
 def test_averaging_models_of_different_networks_fails_naming_the_file(tmp_path):
     save_model(tmp_path / "a.safetensors", PrimalNet(SMALL))
     save_model(tmp_path / "b.safetensors", PrimalNet(NetConfig(conv1=8, conv2=16, hidden=32, lstm=8)))

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..grid import Cell
+from ..grid import STAY, Cell
 from ..observation import OBSTACLES, ObservationBuilder
 from ..world import GridWorld, StepResult
 from .model_io import load_model
@@ -62,13 +62,19 @@ class PolicyRunner:
     draws at ``temperature_goal`` (None: the model's, else the temperature its
     view gives): success needs every agent on its goal at once, and a full draw
     on goal steps off it now and then, however crowded the team.
+    An agent on its goal whose blocking head gives more than ``yield_blocking``
+    (None: the model's, else off) gives way: it does not stay while it has
+    another valid move.  The net learned to tell when it blocks another
+    agent's way (the paper's blocking label) but, trained mostly on the
+    expert's demonstrations, rarely steps aside of itself in a 1-wide passage.
     ``blocked`` False keeps
     every batch on the plain convolution path (the reference the tests compare with).
     """
 
     def __init__(self, net: PrimalNet, meta: dict | None = None, mode: str = "greedy", seed: int | None = None,
                  action_filter: str | None = None, blocked: bool | None = None, temperature: float | None = None,
-                 temperature_clear: float | None = None, temperature_goal: float | None = None):
+                 temperature_clear: float | None = None, temperature_goal: float | None = None,
+                 yield_blocking: float | None = None):
         if mode not in DECISION_MODES:
             raise ValueError(f"decision mode {mode!r} is not one of {DECISION_MODES}")
         action_filter = action_filter or (meta or {}).get("action_filter", "none")
@@ -84,6 +90,10 @@ class PolicyRunner:
         self.temperature = temperature
         self.temperature_clear = float(clear)
         self.temperature_goal = None if goal is None else float(goal)
+        yield_blocking = (meta or {}).get("yield_blocking") if yield_blocking is None else yield_blocking
+        if yield_blocking is not None and not 0 < yield_blocking < 1:
+            raise ValueError(f"yield_blocking must be in (0, 1), got {yield_blocking}")
+        self.yield_blocking = None if yield_blocking is None else float(yield_blocking)
         self.net = net.eval()
         self.meta = meta or {}
         self.mode = mode
@@ -99,11 +109,11 @@ class PolicyRunner:
     @classmethod
     def from_file(cls, path=None, mode: str | None = None, seed: int | None = None, action_filter: str | None = None,
                   temperature: float | None = None, temperature_clear: float | None = None,
-                  temperature_goal: float | None = None) -> "PolicyRunner":
-        """Load a model file; ``mode``, ``action_filter`` and the temperatures None take what the model was shipped with."""
+                  temperature_goal: float | None = None, yield_blocking: float | None = None) -> "PolicyRunner":
+        """Load a model file; the decision rule's settings None take what the model was shipped with."""
         net, meta = load_model(path)
         return cls(net, meta, mode or meta.get("decision_mode", "greedy"), seed, action_filter, temperature=temperature,
-                   temperature_clear=temperature_clear, temperature_goal=temperature_goal)
+                   temperature_clear=temperature_clear, temperature_goal=temperature_goal, yield_blocking=yield_blocking)
 
     def observation_builder(self, grid: np.ndarray) -> ObservationBuilder:
         return ObservationBuilder(grid, fov=self.net.config.fov, distance_cap=self.distance_cap,
@@ -150,7 +160,7 @@ class PolicyRunner:
         if n == 0:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 5), dtype=np.float32)
         blocked = self.blocked and n >= BLOCKED_MIN_BATCH
-        logits, _, _, (h, c) = self.net(torch.from_numpy(maps), torch.from_numpy(vectors), self._gather(keys), blocked=blocked)
+        logits, _, blocking, (h, c) = self.net(torch.from_numpy(maps), torch.from_numpy(vectors), self._gather(keys), blocked=blocked)
         self._state.update(zip(keys, ((h, c, i) for i in range(n))))
         if self.mode == "sample" and (self.temperature != 1.0 or self.temperature_clear != 1.0 or self.temperature_goal is not None):
             clear = ~maps[:, OBSTACLES].any(axis=(1, 2))
@@ -162,6 +172,12 @@ class PolicyRunner:
         if self.action_filter == "valid" and valid is not None:
             probs = probs * valid
             probs /= probs.sum(axis=1, keepdims=True).clip(min=1e-12)
+        if self.yield_blocking is not None:
+            gives_way = (vectors[:, 2] == 0) & (torch.sigmoid(blocking).numpy() > self.yield_blocking)
+            moves = probs.sum(axis=1) - probs[:, STAY]
+            gives_way &= moves > 0  # with no other move it stays
+            probs[gives_way, STAY] = 0.0
+            probs[gives_way] /= moves[gives_way, None]
         if self.mode == "greedy":
             actions = probs.argmax(axis=1)
         else:
