@@ -6,7 +6,7 @@
 # the policy, acting alone for up to 128 steps, left the agents. 10-worlds and random and
 # warehouse worlds stay in the mix against forgetting.
 seed: 10
-init_from: models/primal.safetensors
+init_from: models/primal.safetensors  # the model shipped at commit 74c7a6a (small-v9, rounds 1000-1450)
 net: {conv1: 32, conv2: 64, goal_features: 12, hidden: 128, lstm: 128, fov: 10, distance_scale: 20.0, path_channel: true}
 distance_cap: 75.0
 num_envs: 3
