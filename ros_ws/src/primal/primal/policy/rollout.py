@@ -66,7 +66,8 @@ class PolicyRunner:
     (None: the model's, else off) gives way: it does not stay while it has
     another valid move.  The net learned to tell when it blocks another
     agent's way (the paper's blocking label) but, trained mostly on the
-    expert's demonstrations, rarely steps aside of itself in a 1-wide passage.
+    expert's demonstrations, rarely steps aside of itself in a 1-wide passage; giving way
+    helps small teams and hurts crowds (README), so no model ships with it.
     ``blocked`` False keeps
     every batch on the plain convolution path (the reference the tests compare with).
     """
