@@ -33,4 +33,7 @@ fi
 # Stay on this machine unless the user chose otherwise.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 
+# Service answers must wait for a caller still being discovered (see the file).
+export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$_primal_root/ros_ws/src/primal_sim/config/fastdds.xml}"
+
 unset _primal_root

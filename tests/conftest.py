@@ -6,6 +6,8 @@ runs side by side on one machine, never see each other's nodes:
 - ``ros_domain_id`` (automatic): a domain id in 1..101 that no other test of
   this session used and no concurrent run holds (a lock file per id), set as
   ``ROS_DOMAIN_ID`` with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``.
+  Started nodes get the fleet's Fast DDS profile, as ``scripts/env.sh``
+  sets it, unless the caller set one.
 - ``ros_context``: rclpy initialised for this test only, on that domain.
 - ``ros_node``: a node in that context; ``ros_executor``: an executor for it.
 - ``ros_processes``: starts real processes (``.start(args)``, ``.python(script)``)
@@ -27,6 +29,8 @@ from pathlib import Path
 import pytest
 
 from ros_helpers import RosProcesses, require_ros_env
+
+DDS_PROFILE = Path(__file__).resolve().parents[1] / "ros_ws/src/primal_sim/config/fastdds.xml"
 
 DOMAIN_IDS = range(1, 102)
 _LOCK_DIR = Path(tempfile.gettempdir()) / "primal-fleet-ros-domains"
@@ -72,6 +76,8 @@ def ros_domain_id(monkeypatch) -> int:
     # Deprecated in Jazzy and would conflict with the range above.
     monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
     monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
+    if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
+        monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(DDS_PROFILE))
     try:
         yield domain_id
     finally:

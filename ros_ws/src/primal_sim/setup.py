@@ -13,7 +13,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         # Globbed so launch and parameter files install as soon as they are added.
         ("share/" + package_name + "/launch", sorted(glob("launch/*.py") + glob("launch/*.xml") + glob("launch/*.yaml"))),
-        ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
+        ("share/" + package_name + "/config", sorted(glob("config/*.yaml") + glob("config/*.xml"))),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

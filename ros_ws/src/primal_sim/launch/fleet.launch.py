@@ -10,8 +10,10 @@ its episode.  Parameters not set here come from each node's defaults, the
 same as config/sim.yaml and primal_planner's config/planner.yaml.
 """
 
+import os
+
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler, SetEnvironmentVariable
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
@@ -38,7 +40,7 @@ ARGUMENTS = {
 
 
 def _nodes(context):
-    from primal_sim.bringup import node_executable, node_parameters
+    from primal_sim.bringup import DDS_PROFILE_ENV, dds_profile, node_executable, node_parameters
 
     arg = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
     nodes = node_parameters(
@@ -57,7 +59,9 @@ def _nodes(context):
     ]
     # The sim exits when its episode ends: so does the scene.
     stop = RegisterEventHandler(OnProcessExit(target_action=sim, on_exit=[EmitEvent(event=Shutdown(reason="episode ended"))]))
-    return [sim, *planners, stop]
+    # The caller's Fast DDS profile, if any; else the fleet's (see config/fastdds.xml).
+    profile = SetEnvironmentVariable(DDS_PROFILE_ENV, os.environ.get(DDS_PROFILE_ENV) or dds_profile())
+    return [profile, sim, *planners, stop]
 
 
 def generate_launch_description():

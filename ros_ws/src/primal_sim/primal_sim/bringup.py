@@ -16,7 +16,10 @@ the scene ran, solved or not; the summary is the sim's (``--summary``).
 
     fleet_bringup --map maps/random-20-30.map --scen maps/random-20-30.scen --agents 8 --summary out.json
 
-The ROS environment (ROS_DOMAIN_ID, discovery range) is the caller's.
+The ROS environment (ROS_DOMAIN_ID, discovery range) is the caller's; where
+the caller set no Fast DDS profile, the nodes get ``config/fastdds.xml``
+(``DDS_PROFILE_ENV``), which keeps service answers from being dropped while
+a caller is still being discovered.
 """
 
 from __future__ import annotations
@@ -36,6 +39,8 @@ from primal.fleet_rescue import DEFAULT_RESCUE_TIMEOUT_S, DEFAULT_STALL_STEPS
 from primal.occupancy import load_map
 
 RESCUE_NODE = "rescue_planner"
+# rmw_fastrtps reads its XML profiles from the file this names.
+DDS_PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 # SIGINT lets rclpy shut down and release its shared memory; past this, SIGKILL.
 STOP_GRACE_S = 5.0
 POLL_S = 0.1
@@ -160,6 +165,13 @@ def _executable(package: str, name: str) -> str:
     return path
 
 
+def dds_profile() -> str:
+    """The installed ``config/fastdds.xml`` of primal_sim."""
+    from ament_index_python.packages import get_package_share_directory
+
+    return os.path.join(get_package_share_directory("primal_sim"), "config", "fastdds.xml")
+
+
 def _die_with_parent() -> None:
     # Linux: the child gets SIGTERM when fleet_bringup dies, even by SIGKILL, so no node outlives it.
     try:
@@ -226,6 +238,7 @@ def main(argv=None) -> int:
         except InputError as e:
             say(f"error: {e}")
             return 2
+        os.environ.setdefault(DDS_PROFILE_ENV, dds_profile())
         import yaml
 
         params_file = os.path.join(tmp, "params.yaml")
