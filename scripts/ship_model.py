@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Copy a training run's current weights into models/ as the shipped model.
 
-    python scripts/ship_model.py RUN_DIR [--decision-mode sample] [--action-filter valid] [--temperature 1] [--temperature-clear 0.5] [--temperature-goal 0.2] [--yield-blocking 0.2] [--average-rounds 250:400] [--name primal]
+    python scripts/ship_model.py RUN_DIR [--decision-mode sample] [--action-filter valid] [--temperature 1] [--temperature-clear 0.5] [--temperature-goal 0.2] [--yield-blocking 0.2] [--goal-radius 1] [--average-rounds 250:400] [--name primal]
 
 Writes models/<name>.safetensors (weights + network/observation config + the
 decision mode the planners should use by default + where it came from),
@@ -34,6 +34,8 @@ def main() -> None:
                     help="temperature of an agent on its own goal, in (0, 1] (default: the one its view gives)")
     ap.add_argument("--yield-blocking", type=float,
                     help="an agent on its goal whose blocking prediction is above this, in (0, 1), gives way (default: off)")
+    ap.add_argument("--goal-radius", type=int,
+                    help="--temperature-goal holds only while no agent off its goal is within this many steps, 1 to 4 (default: always)")
     ap.add_argument("--average-rounds", metavar="FIRST:LAST",
                     help="ship the mean weights of the run's snapshots (RUN/snapshots, keep_snapshots: true) of rounds FIRST..LAST")
     ap.add_argument("--name", default="primal")
@@ -63,6 +65,10 @@ def main() -> None:
         if not 0 < args.yield_blocking < 1:
             ap.error(f"--yield-blocking must be in (0, 1), got {args.yield_blocking}")
         meta["yield_blocking"] = args.yield_blocking
+    if args.goal_radius is not None:
+        if args.temperature_goal is None or not 1 <= args.goal_radius <= 4:
+            ap.error(f"--goal-radius takes 1 to 4 steps (inside the view) and needs --temperature-goal, got {args.goal_radius}")
+        meta["goal_radius"] = args.goal_radius
     out = args.out
     out.mkdir(exist_ok=True)
     save_model(out / f"{args.name}.safetensors", net, {k: v for k, v in meta.items() if k != "net"})
@@ -70,7 +76,7 @@ def main() -> None:
     if (args.run_dir / "curves.png").exists():
         shutil.copy(args.run_dir / "curves.png", out / f"{args.name}.curves.png")
     averaged = f", the mean of rounds {meta['averaged_rounds']}" if args.average_rounds else ""
-    print(f"shipped {args.run_dir} (round {meta['training']['round']}{averaged}, {meta['training']['episodes']} episodes) as {out / args.name}.safetensors, decision mode {args.decision_mode}, action filter {args.action_filter}, temperature {args.temperature} (clear view {clear}, on goal {args.temperature_goal or 'as its view'}), yield_blocking {args.yield_blocking}")
+    print(f"shipped {args.run_dir} (round {meta['training']['round']}{averaged}, {meta['training']['episodes']} episodes) as {out / args.name}.safetensors, decision mode {args.decision_mode}, action filter {args.action_filter}, temperature {args.temperature} (clear view {clear}, on goal {args.temperature_goal or 'as its view'}{f' while settled within {args.goal_radius}' if args.goal_radius else ''}), yield_blocking {args.yield_blocking}")
 
 
 if __name__ == "__main__":

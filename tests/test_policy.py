@@ -169,6 +169,30 @@ def test_agents_on_their_goal_draw_at_their_own_temperature(tmp_path):
         PolicyRunner(net, mode="sample", temperature_goal=0.0)
 
 
+def test_the_goal_temperature_with_a_radius_holds_only_while_no_agent_that_near_is_off_its_goal(tmp_path):
+    from primal.observation import AGENTS, OBSTACLES, OTHER_GOALS
+
+    torch.manual_seed(8)
+    net = PrimalNet(SMALL)
+    maps, vecs = np.zeros((4, 4, 10, 10), dtype=np.float32), np.zeros((4, 3), dtype=np.float32)  # all on their goals
+    maps[:, OBSTACLES, 0, :] = 1.0  # walls in every view: the general temperature applies unless settled
+    maps[1, AGENTS, 5, 6] = 1.0  # next to agent 1 (it sits at view cell 5, 5), off any goal: agent 1 is not settled
+    maps[2, [AGENTS, OTHER_GOALS], 4, 5] = 1.0  # next to agent 2, on a goal: agent 2 is settled
+    maps[3, AGENTS, 5, 7] = 1.0  # off any goal but two steps from agent 3: out of reach of radius 1
+    _, full = PolicyRunner(net, mode="sample").decide([0, 1, 2, 3], maps, vecs)
+    _, mixed = PolicyRunner(net, mode="sample", temperature_goal=0.5, goal_radius=1).decide([0, 1, 2, 3], maps, vecs)
+    sharp = full ** 2 / (full ** 2).sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(mixed[[0, 2, 3]], sharp[[0, 2, 3]], rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(mixed[1], full[1], rtol=1e-5, atol=1e-7)
+    _, wider = PolicyRunner(net, mode="sample", temperature_goal=0.5, goal_radius=2).decide([0, 1, 2, 3], maps, vecs)
+    np.testing.assert_allclose(wider[3], full[3], rtol=1e-5, atol=1e-7)
+    save_model(tmp_path / "m.safetensors", net, {"decision_mode": "sample", "temperature_goal": 0.3, "goal_radius": 1})
+    assert PolicyRunner.from_file(tmp_path / "m.safetensors").goal_radius == 1
+    for bad in (0, 5):
+        with pytest.raises(ValueError, match="goal_radius"):
+            PolicyRunner(net, mode="sample", temperature_goal=0.3, goal_radius=bad)
+
+
 def test_an_agent_on_its_goal_that_blocks_gives_way_while_it_has_another_move(tmp_path):
     torch.manual_seed(7)
     net = PrimalNet(SMALL)

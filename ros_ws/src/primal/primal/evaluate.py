@@ -77,16 +77,18 @@ class PlannerSpec:
         if base in ("primal", "primal-sample"):
             from .policy.rollout import ACTION_FILTERS, DECISION_MODES, PolicyRunner
 
-            # primal[:MODE[:FILTER[:TEMPERATURE[:CLEAR[:GOAL[:YIELD]]]]]]: the model's defaults unless named; primal-sample =
-            # primal:sample; CLEAR is the temperature of agents with no obstacle in view, GOAL of agents on their goal,
-            # YIELD the blocking prediction above which an agent on its goal gives way (PolicyRunner).
+            # primal[:MODE[:FILTER[:TEMPERATURE[:CLEAR[:GOAL[:YIELD[:RADIUS]]]]]]]: the model's defaults unless named;
+            # primal-sample = primal:sample; CLEAR is the temperature of agents with no obstacle in view, GOAL of agents
+            # on their goal (with no agent off its goal within RADIUS steps), YIELD the blocking prediction above which
+            # an agent on its goal gives way (PolicyRunner).
             mode, _, rest = arg.partition(":")
             action_filter, _, rest = rest.partition(":")
             temperature, _, rest = rest.partition(":")
             clear, _, rest = rest.partition(":")
-            goal, _, yield_blocking = rest.partition(":")
+            goal, _, rest = rest.partition(":")
+            yield_blocking, _, radius = rest.partition(":")
             mode = mode or ("sample" if base == "primal-sample" else None)
-            usage = f"{name!r}: use primal[:{'|'.join(DECISION_MODES)}[:{'|'.join(ACTION_FILTERS)}[:TEMPERATURE[:CLEAR[:GOAL[:YIELD]]]]]]"
+            usage = f"{name!r}: use primal[:{'|'.join(DECISION_MODES)}[:{'|'.join(ACTION_FILTERS)}[:TEMPERATURE[:CLEAR[:GOAL[:YIELD[:RADIUS]]]]]]]"
             if (mode and mode not in DECISION_MODES) or (action_filter and action_filter not in ACTION_FILTERS):
                 raise InputError("--planners", usage)
             try:
@@ -94,7 +96,8 @@ class PlannerSpec:
                                                      temperature=float(temperature) if temperature else None,
                                                      temperature_clear=float(clear) if clear else None,
                                                      temperature_goal=float(goal) if goal else None,
-                                                     yield_blocking=float(yield_blocking) if yield_blocking else None)
+                                                     yield_blocking=float(yield_blocking) if yield_blocking else None,
+                                                     goal_radius=int(radius) if radius else None)
             except ValueError as e:
                 raise InputError("--planners", f"{usage} ({e})") from None
         elif base == "odrm":

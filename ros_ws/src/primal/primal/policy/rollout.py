@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..grid import STAY, Cell
-from ..observation import OBSTACLES, ObservationBuilder
+from ..observation import AGENTS, OBSTACLES, OTHER_GOALS, ObservationBuilder
 from ..world import GridWorld, StepResult
 from .model_io import load_model
 from .network import PrimalNet
@@ -61,7 +61,12 @@ class PolicyRunner:
     draw is what gets agents out of dead ends.  An agent on its own goal
     draws at ``temperature_goal`` (None: the model's, else the temperature its
     view gives): success needs every agent on its goal at once, and a full draw
-    on goal steps off it now and then, however crowded the team.
+    on goal steps off it now and then, however crowded the team.  With
+    ``goal_radius`` R (None: the model's, else no limit) that temperature
+    holds only while no agent within R steps (Manhattan) of it is off its own
+    goal as far as the view shows (an agent in a cell that is not a goal of
+    anyone in view): an agent on its goal still steps aside for one passing
+    by, but not among agents as settled as itself.
     An agent on its goal whose blocking head gives more than ``yield_blocking``
     (None: the model's, else off) gives way: it does not stay while it has
     another valid move.  The net learned to tell when it blocks another
@@ -75,7 +80,7 @@ class PolicyRunner:
     def __init__(self, net: PrimalNet, meta: dict | None = None, mode: str = "greedy", seed: int | None = None,
                  action_filter: str | None = None, blocked: bool | None = None, temperature: float | None = None,
                  temperature_clear: float | None = None, temperature_goal: float | None = None,
-                 yield_blocking: float | None = None):
+                 yield_blocking: float | None = None, goal_radius: int | None = None):
         if mode not in DECISION_MODES:
             raise ValueError(f"decision mode {mode!r} is not one of {DECISION_MODES}")
         action_filter = action_filter or (meta or {}).get("action_filter", "none")
@@ -95,6 +100,13 @@ class PolicyRunner:
         if yield_blocking is not None and not 0 < yield_blocking < 1:
             raise ValueError(f"yield_blocking must be in (0, 1), got {yield_blocking}")
         self.yield_blocking = None if yield_blocking is None else float(yield_blocking)
+        goal_radius = (meta or {}).get("goal_radius") if goal_radius is None else goal_radius
+        half = net.config.fov // 2  # the agent sits at view cell (half, half)
+        if goal_radius is not None and not 1 <= goal_radius < half:
+            raise ValueError(f"goal_radius must be an integer in [1, {half - 1}] (inside the view), got {goal_radius}")
+        self.goal_radius = None if goal_radius is None else int(goal_radius)
+        steps = np.add.outer(*(2 * [np.abs(np.arange(net.config.fov) - half)]))
+        self._near = (steps > 0) & (steps <= (self.goal_radius or 0))
         self.net = net.eval()
         self.meta = meta or {}
         self.mode = mode
@@ -110,11 +122,13 @@ class PolicyRunner:
     @classmethod
     def from_file(cls, path=None, mode: str | None = None, seed: int | None = None, action_filter: str | None = None,
                   temperature: float | None = None, temperature_clear: float | None = None,
-                  temperature_goal: float | None = None, yield_blocking: float | None = None) -> "PolicyRunner":
+                  temperature_goal: float | None = None, yield_blocking: float | None = None,
+                  goal_radius: int | None = None) -> "PolicyRunner":
         """Load a model file; the decision rule's settings None take what the model was shipped with."""
         net, meta = load_model(path)
         return cls(net, meta, mode or meta.get("decision_mode", "greedy"), seed, action_filter, temperature=temperature,
-                   temperature_clear=temperature_clear, temperature_goal=temperature_goal, yield_blocking=yield_blocking)
+                   temperature_clear=temperature_clear, temperature_goal=temperature_goal, yield_blocking=yield_blocking,
+                   goal_radius=goal_radius)
 
     def observation_builder(self, grid: np.ndarray) -> ObservationBuilder:
         return ObservationBuilder(grid, fov=self.net.config.fov, distance_cap=self.distance_cap,
@@ -167,7 +181,11 @@ class PolicyRunner:
             clear = ~maps[:, OBSTACLES].any(axis=(1, 2))
             temperature = np.where(clear, self.temperature_clear, self.temperature)
             if self.temperature_goal is not None:
-                temperature = np.where(vectors[:, 2] == 0, self.temperature_goal, temperature)  # distance 0: on goal
+                settled = vectors[:, 2] == 0  # distance 0: on goal
+                if self.goal_radius is not None:
+                    unsettled = (maps[:, AGENTS] > 0) & (maps[:, OTHER_GOALS] == 0)  # an agent off any goal in view
+                    settled &= ~unsettled[:, self._near].any(axis=1)
+                temperature = np.where(settled, self.temperature_goal, temperature)
             logits = logits / torch.from_numpy(temperature.astype(np.float32))[:, None]
         probs = torch.softmax(logits, dim=1).numpy().astype(np.float32)
         if self.action_filter == "valid" and valid is not None:
