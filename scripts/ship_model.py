@@ -36,6 +36,8 @@ def main() -> None:
                     help="an agent on its goal whose blocking prediction is above this, in (0, 1), gives way (default: off)")
     ap.add_argument("--goal-radius", type=int,
                     help="--temperature-goal holds only while no agent off its goal is within this many steps, 1 to 4 (default: always)")
+    ap.add_argument("--yield-passage", action="store_true",
+                    help="an agent on its goal that holds the one passage in its view between an agent off its goal and a free goal gives way")
     ap.add_argument("--average-rounds", metavar="FIRST:LAST",
                     help="ship the mean weights of the run's snapshots (RUN/snapshots, keep_snapshots: true) of rounds FIRST..LAST")
     ap.add_argument("--name", default="primal")
@@ -69,6 +71,8 @@ def main() -> None:
         if args.temperature_goal is None or not 1 <= args.goal_radius <= 4:
             ap.error(f"--goal-radius takes 1 to 4 steps (inside the view) and needs --temperature-goal, got {args.goal_radius}")
         meta["goal_radius"] = args.goal_radius
+    if args.yield_passage:
+        meta["yield_passage"] = True
     out = args.out
     out.mkdir(exist_ok=True)
     save_model(out / f"{args.name}.safetensors", net, {k: v for k, v in meta.items() if k != "net"})
@@ -76,7 +80,7 @@ def main() -> None:
     if (args.run_dir / "curves.png").exists():
         shutil.copy(args.run_dir / "curves.png", out / f"{args.name}.curves.png")
     averaged = f", the mean of rounds {meta['averaged_rounds']}" if args.average_rounds else ""
-    print(f"shipped {args.run_dir} (round {meta['training']['round']}{averaged}, {meta['training']['episodes']} episodes) as {out / args.name}.safetensors, decision mode {args.decision_mode}, action filter {args.action_filter}, temperature {args.temperature} (clear view {clear}, on goal {args.temperature_goal or 'as its view'}{f' while settled within {args.goal_radius}' if args.goal_radius else ''}), yield_blocking {args.yield_blocking}")
+    print(f"shipped {args.run_dir} (round {meta['training']['round']}{averaged}, {meta['training']['episodes']} episodes) as {out / args.name}.safetensors, decision mode {args.decision_mode}, action filter {args.action_filter}, temperature {args.temperature} (clear view {clear}, on goal {args.temperature_goal or 'as its view'}{f' while settled within {args.goal_radius}' if args.goal_radius else ''}), yield_blocking {args.yield_blocking}, yield_passage {args.yield_passage}")
 
 
 if __name__ == "__main__":

@@ -66,3 +66,7 @@ def test_a_planner_spec_names_the_whole_decision_rule(tmp_path):
     assert PlannerSpec("primal", str(model), {}, 0).runner.yield_blocking is None  # the model's rule: no yielding
     with pytest.raises(InputError, match="--planners.*yield_blocking"):
         PlannerSpec("primal:sample:valid:1:0.5::1.5", str(model), {}, 0)
+    assert PlannerSpec("primal::::::::1", str(model), {}, 0).runner.yield_passage
+    assert not PlannerSpec("primal", str(model), {}, 0).runner.yield_passage
+    with pytest.raises(InputError, match="--planners.*0[|]1"):
+        PlannerSpec("primal::::::::yes", str(model), {}, 0)

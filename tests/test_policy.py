@@ -222,6 +222,63 @@ def test_an_agent_on_its_goal_that_blocks_gives_way_while_it_has_another_move(tm
         PolicyRunner(net, yield_blocking=1.0)
 
 
+def _corridor_view():
+    """A view walled but for an east-west corridor through the agent (view row 5) and a pocket north of it."""
+    from primal.observation import OBSTACLES
+
+    maps = np.zeros((1, 4, 10, 10), dtype=np.float32)
+    maps[0, OBSTACLES] = 1.0
+    maps[0, OBSTACLES, 5, :] = 0.0
+    maps[0, OBSTACLES, 6, 5] = 0.0  # the pocket: view row 6 is one step north of the agent
+    return maps
+
+
+def test_passage_cuts_find_the_agent_that_holds_the_only_way_between_a_waiting_agent_and_a_free_goal():
+    from primal.grid import EAST, NORTH
+    from primal.observation import AGENTS, OTHER_GOALS
+    from primal.policy.rollout import passage_cuts
+
+    maps = np.repeat(_corridor_view(), 5, axis=0)
+    maps[:, AGENTS, 5, 2] = 1.0  # an agent three cells west
+    maps[0, OTHER_GOALS, 5, 8] = 1.0  # view 0: a free goal east of the agent: it holds the passage
+    maps[1, OTHER_GOALS, 5, 1] = 1.0  # view 1: the free goal is on the waiting agent's side
+    maps[2, OTHER_GOALS, 5, 2] = 1.0  # view 2: the agent west stands on a goal: no one waits
+    maps[2, OTHER_GOALS, 5, 8] = 1.0
+    maps[3, OTHER_GOALS, 6, 5] = 1.0  # view 3: the free goal is in the pocket
+    maps[4, OTHER_GOALS, 5, 8] = 1.0  # view 4: as view 0, but the corridor is open round the agent
+    maps[4, 0, 4, 4:7] = maps[4, 0, 6, 4:7] = 0.0
+    cut, away = passage_cuts(maps)
+    assert cut.tolist() == [True, False, False, True, False]
+    assert np.flatnonzero(away[0]).tolist() == [NORTH, EAST]  # into the pocket or on east, not towards the agent
+    assert np.flatnonzero(away[3]).tolist() == [NORTH, EAST]
+
+
+def test_an_agent_on_its_goal_that_holds_the_passage_gives_way_stepping_aside(tmp_path):
+    from primal.grid import NORTH, STAY, WEST
+    from primal.observation import AGENTS, OTHER_GOALS
+
+    torch.manual_seed(9)
+    net = PrimalNet(SMALL)
+    with torch.no_grad():
+        net.policy.bias[:] = torch.tensor([6.0, 0.0, 0.0, 0.0, 3.0])  # mostly stay, else west
+    maps = np.repeat(_corridor_view(), 2, axis=0)
+    maps[:, AGENTS, 5, 2] = 1.0
+    maps[:, OTHER_GOALS, 5, 8] = 1.0
+    vecs = np.zeros((2, 3), dtype=np.float32)
+    vecs[1] = (1.0, 0.0, 3.0)  # agent 1 is off its goal: the rule leaves it be
+    valid = np.zeros((2, 5), dtype=bool)
+    valid[:, [STAY, NORTH, 2, WEST]] = True
+    plain = PolicyRunner(net, mode="greedy", action_filter="valid")
+    acts, full = plain.decide([0, 1], maps, vecs, valid=valid)
+    assert acts.tolist() == [STAY, STAY]
+    giving = PolicyRunner(net, mode="greedy", action_filter="valid", yield_passage=True)
+    acts, probs = giving.decide([0, 1], maps, vecs, valid=valid)
+    assert acts[1] == STAY and probs[0, [STAY, WEST]].sum() == 0.0 and probs[0].sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(probs[1], full[1], rtol=1e-6)
+    save_model(tmp_path / "m.safetensors", net, {"yield_passage": True})
+    assert PolicyRunner.from_file(tmp_path / "m.safetensors").yield_passage and not plain.yield_passage
+
+
 def test_averaging_models_of_different_networks_fails_naming_the_file(tmp_path):
     save_model(tmp_path / "a.safetensors", PrimalNet(SMALL))
     save_model(tmp_path / "b.safetensors", PrimalNet(NetConfig(conv1=8, conv2=16, hidden=32, lstm=8)))

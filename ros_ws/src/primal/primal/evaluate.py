@@ -67,7 +67,7 @@ def cell_instances(cell: Cell, count: int, seed: int):
 
 
 class PlannerSpec:
-    """A planner named on the command line: ``primal[:MODE[:FILTER[:T[:CLEAR]]]]``, ``primal-sample``, ``cbs``, ``odrm:E``, ``lacam``, ``prioritized``."""
+    """A planner named on the command line: ``primal[:MODE[:FILTER[:T[:CLEAR[:...]]]]]``, ``primal-sample``, ``cbs``, ``odrm:E``, ``lacam``, ``prioritized``."""
 
     def __init__(self, name: str, model: str | None, time_limits: dict[str, float], seed: int):
         self.name = name
@@ -77,19 +77,22 @@ class PlannerSpec:
         if base in ("primal", "primal-sample"):
             from .policy.rollout import ACTION_FILTERS, DECISION_MODES, PolicyRunner
 
-            # primal[:MODE[:FILTER[:TEMPERATURE[:CLEAR[:GOAL[:YIELD[:RADIUS]]]]]]]: the model's defaults unless named;
-            # primal-sample = primal:sample; CLEAR is the temperature of agents with no obstacle in view, GOAL of agents
-            # on their goal (with no agent off its goal within RADIUS steps), YIELD the blocking prediction above which
-            # an agent on its goal gives way (PolicyRunner).
+            # primal[:MODE[:FILTER[:TEMPERATURE[:CLEAR[:GOAL[:YIELD[:RADIUS[:PASSAGE]]]]]]]]: the model's defaults
+            # unless named; primal-sample = primal:sample; CLEAR is the temperature of agents with no obstacle in view,
+            # GOAL of agents on their goal (with no agent off its goal within RADIUS steps), YIELD the blocking
+            # prediction above which an agent on its goal gives way, PASSAGE 1 (0) to give way (or not) where it holds
+            # the passage between an agent and a free goal (PolicyRunner).
             mode, _, rest = arg.partition(":")
             action_filter, _, rest = rest.partition(":")
             temperature, _, rest = rest.partition(":")
             clear, _, rest = rest.partition(":")
             goal, _, rest = rest.partition(":")
-            yield_blocking, _, radius = rest.partition(":")
+            yield_blocking, _, rest = rest.partition(":")
+            radius, _, passage = rest.partition(":")
             mode = mode or ("sample" if base == "primal-sample" else None)
-            usage = f"{name!r}: use primal[:{'|'.join(DECISION_MODES)}[:{'|'.join(ACTION_FILTERS)}[:TEMPERATURE[:CLEAR[:GOAL[:YIELD[:RADIUS]]]]]]]"
-            if (mode and mode not in DECISION_MODES) or (action_filter and action_filter not in ACTION_FILTERS):
+            usage = f"{name!r}: use primal[:{'|'.join(DECISION_MODES)}[:{'|'.join(ACTION_FILTERS)}[:TEMPERATURE[:CLEAR[:GOAL[:YIELD[:RADIUS[:0|1]]]]]]]]"
+            if ((mode and mode not in DECISION_MODES) or (action_filter and action_filter not in ACTION_FILTERS)
+                    or passage not in ("", "0", "1")):
                 raise InputError("--planners", usage)
             try:
                 self.runner = PolicyRunner.from_file(model, mode=mode, seed=seed, action_filter=action_filter or None,
@@ -97,7 +100,8 @@ class PlannerSpec:
                                                      temperature_clear=float(clear) if clear else None,
                                                      temperature_goal=float(goal) if goal else None,
                                                      yield_blocking=float(yield_blocking) if yield_blocking else None,
-                                                     goal_radius=int(radius) if radius else None)
+                                                     goal_radius=int(radius) if radius else None,
+                                                     yield_passage=passage == "1" if passage else None)
             except ValueError as e:
                 raise InputError("--planners", f"{usage} ({e})") from None
         elif base == "odrm":

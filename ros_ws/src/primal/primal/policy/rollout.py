@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..grid import STAY, Cell
+from ..grid import EAST, NORTH, SOUTH, STAY, WEST, Cell
 from ..observation import AGENTS, OBSTACLES, OTHER_GOALS, ObservationBuilder
 from ..world import GridWorld, StepResult
 from .model_io import load_model
@@ -40,6 +40,53 @@ def _splitmix64(x: np.ndarray) -> np.ndarray:
         z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
         z = z ^ (z >> np.uint64(31))
     return (z >> np.uint64(11)).astype(np.float64) / float(1 << 53)
+
+
+def passage_cuts(maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each view ((n, C, fov, fov)): whether the agent at its centre holds the one passage, through the
+    static obstacles in view, between an agent off its goal and a goal no agent stands on (the goals in view
+    are those of the agents in view); and, where it does, its moves (bool (n, 5)) that lead away from every
+    agent off its goal.
+    """
+    n, _, fov, _ = maps.shape
+    half = fov // 2
+    cut, away = np.zeros(n, dtype=bool), np.zeros((n, 5), dtype=bool)
+    free = maps[:, OBSTACLES] == 0
+    # the ring of 8 cells round the agent, north first, clockwise; its free moves are the even entries
+    ring = free[:, [half + 1, half + 1, half, half - 1, half - 1, half - 1, half, half + 1],
+                [half, half + 1, half + 1, half + 1, half, half - 1, half - 1, half - 1]]
+    moves = ring[:, ::2]
+    linked = moves & np.roll(moves, -1, axis=1) & ring[:, 1::2]  # a move's cell joined to the next one's round the ring
+    # where the free moves are all joined round the ring, the agent's cell is no passage
+    rows = np.flatnonzero(moves.sum(axis=1) - linked.sum(axis=1) > 1)
+    if len(rows) == 0:
+        return cut, away
+    free, m = free[rows], maps[rows]
+    free[:, half, half] = False
+    waiting = (m[:, AGENTS] > 0) & (m[:, OTHER_GOALS] == 0)
+    open_goal = (m[:, OTHER_GOALS] > 0) & (m[:, AGENTS] == 0)
+    # label the free space without the agent's cell: each cell takes the largest label among its free neighbours
+    labels = np.where(free, np.arange(1, fov * fov + 1, dtype=np.int16).reshape(fov, fov), np.int16(0))
+    while True:
+        grown = labels.copy()
+        np.maximum(grown[:, 1:], labels[:, :-1], out=grown[:, 1:])
+        np.maximum(grown[:, :-1], labels[:, 1:], out=grown[:, :-1])
+        np.maximum(grown[:, :, 1:], labels[:, :, :-1], out=grown[:, :, 1:])
+        np.maximum(grown[:, :, :-1], labels[:, :, 1:], out=grown[:, :, :-1])
+        grown *= free
+        if np.array_equal(grown, labels):
+            break
+        labels = grown
+    side = np.zeros((len(rows), 5), dtype=labels.dtype)  # the region each move enters (0: none); rows grow north (DELTAS)
+    side[:, NORTH], side[:, EAST] = labels[:, half + 1, half], labels[:, half, half + 1]
+    side[:, SOUTH], side[:, WEST] = labels[:, half - 1, half], labels[:, half, half - 1]
+    flat, k = labels.reshape(len(rows), 1, -1), len(rows)
+    has_waiting = ((flat == side[:, :, None]) & waiting.reshape(k, 1, -1)).any(axis=2) & (side > 0)
+    has_goal = ((flat == side[:, :, None]) & open_goal.reshape(k, 1, -1)).any(axis=2) & (side > 0)
+    apart = side[:, :, None] != side[:, None, :]
+    cut[rows] = (has_waiting[:, :, None] & has_goal[:, None, :] & apart).any(axis=(1, 2))
+    away[rows] = (side > 0) & ~has_waiting
+    return cut, away
 
 
 def paper_step_cap(world_size: int) -> int:
@@ -72,7 +119,12 @@ class PolicyRunner:
     another valid move.  The net learned to tell when it blocks another
     agent's way (the paper's blocking label) but, trained mostly on the
     expert's demonstrations, rarely steps aside of itself in a 1-wide passage; giving way
-    helps small teams and hurts crowds (README), so no model ships with it.
+    helps small teams and hurts crowds (README).  With ``yield_passage``
+    (None: the model's, else off) an agent on its goal also gives way where
+    it holds the one passage, through the static obstacles in its view,
+    between an agent off its goal and a free goal (:func:`passage_cuts`), and
+    steps aside rather than towards the agents waiting where it can: the
+    blocking head rarely fires in 1-wide passages (README).
     ``blocked`` False keeps
     every batch on the plain convolution path (the reference the tests compare with).
     """
@@ -80,7 +132,7 @@ class PolicyRunner:
     def __init__(self, net: PrimalNet, meta: dict | None = None, mode: str = "greedy", seed: int | None = None,
                  action_filter: str | None = None, blocked: bool | None = None, temperature: float | None = None,
                  temperature_clear: float | None = None, temperature_goal: float | None = None,
-                 yield_blocking: float | None = None, goal_radius: int | None = None):
+                 yield_blocking: float | None = None, goal_radius: int | None = None, yield_passage: bool | None = None):
         if mode not in DECISION_MODES:
             raise ValueError(f"decision mode {mode!r} is not one of {DECISION_MODES}")
         action_filter = action_filter or (meta or {}).get("action_filter", "none")
@@ -100,6 +152,7 @@ class PolicyRunner:
         if yield_blocking is not None and not 0 < yield_blocking < 1:
             raise ValueError(f"yield_blocking must be in (0, 1), got {yield_blocking}")
         self.yield_blocking = None if yield_blocking is None else float(yield_blocking)
+        self.yield_passage = bool((meta or {}).get("yield_passage", False) if yield_passage is None else yield_passage)
         goal_radius = (meta or {}).get("goal_radius") if goal_radius is None else goal_radius
         half = net.config.fov // 2  # the agent sits at view cell (half, half)
         if goal_radius is not None and not 1 <= goal_radius < half:
@@ -123,12 +176,12 @@ class PolicyRunner:
     def from_file(cls, path=None, mode: str | None = None, seed: int | None = None, action_filter: str | None = None,
                   temperature: float | None = None, temperature_clear: float | None = None,
                   temperature_goal: float | None = None, yield_blocking: float | None = None,
-                  goal_radius: int | None = None) -> "PolicyRunner":
+                  goal_radius: int | None = None, yield_passage: bool | None = None) -> "PolicyRunner":
         """Load a model file; the decision rule's settings None take what the model was shipped with."""
         net, meta = load_model(path)
         return cls(net, meta, mode or meta.get("decision_mode", "greedy"), seed, action_filter, temperature=temperature,
                    temperature_clear=temperature_clear, temperature_goal=temperature_goal, yield_blocking=yield_blocking,
-                   goal_radius=goal_radius)
+                   goal_radius=goal_radius, yield_passage=yield_passage)
 
     def observation_builder(self, grid: np.ndarray) -> ObservationBuilder:
         return ObservationBuilder(grid, fov=self.net.config.fov, distance_cap=self.distance_cap,
@@ -191,8 +244,20 @@ class PolicyRunner:
         if self.action_filter == "valid" and valid is not None:
             probs = probs * valid
             probs /= probs.sum(axis=1, keepdims=True).clip(min=1e-12)
+        on_goal = vectors[:, 2] == 0
+        gives_way = np.zeros(n, dtype=bool)
         if self.yield_blocking is not None:
-            gives_way = (vectors[:, 2] == 0) & (torch.sigmoid(blocking).numpy() > self.yield_blocking)
+            gives_way = on_goal & (torch.sigmoid(blocking).numpy() > self.yield_blocking)
+        if self.yield_passage:
+            rows = np.flatnonzero(on_goal & maps[:, AGENTS].any(axis=(1, 2)) & maps[:, OTHER_GOALS].any(axis=(1, 2)))
+            cut, away = passage_cuts(maps[rows])
+            rows, away = rows[cut], away[cut]
+            gives_way[rows] = True
+            # step aside rather than towards the agents waiting, where the view allows
+            aside = probs[rows] * away
+            better = aside.sum(axis=1) > 0
+            probs[rows[better]] = aside[better] / aside[better].sum(axis=1, keepdims=True)
+        if gives_way.any():
             moves = probs.sum(axis=1) - probs[:, STAY]
             gives_way &= moves > 0  # with no other move it stays
             probs[gives_way, STAY] = 0.0
