@@ -93,9 +93,21 @@ def bench(net: PrimalNet, meta: dict | None, label: str, repeat: int, steps: int
         maps, vec = builder.build(pos, goals, agents=[0])
         runner.decide(["robot_0"], maps, vec)
 
+    # the dearest batch-1 case of the decision rule: an agent on its goal in a 1-wide passage, another waiting
+    corridor = np.ones((10, 10), dtype=bool)
+    corridor[5, :] = corridor[6, 5] = False  # row y=5 and a pocket north of the agent's cell (5, 5)
+    passage = runner.observation_builder(corridor)
+    c_pos, c_goals = np.array([(5, 5), (2, 5)]), np.array([(5, 5), (8, 5)])
+
+    def agent_in_passage():
+        maps, vec = passage.build(c_pos, c_goals, agents=[0])
+        runner.decide(["robot_0"], maps, vec, valid=np.ones((1, 5), dtype=bool))
+
     for _ in range(20):
         one_agent()
+        agent_in_passage()
     lat = timed(one_agent, repeat)
+    lat_passage = timed(agent_in_passage, repeat)
 
     big = random_instance(rng, 160, 0.0, 1024)
     fleets = {}
@@ -131,6 +143,8 @@ def bench(net: PrimalNet, meta: dict | None, label: str, repeat: int, steps: int
         max_diff = max(max_diff, float(np.abs(last["plain"][1] - last["blocked"][1]).max()))
     print(f"\n{label}")
     print(f"  batch 1 decision (obs + net, LSTM state kept): median {ms(lat)} ms   p90 {1000 * sorted(lat)[int(0.9 * len(lat))]:.2f} ms")
+    print(f"  the same, on its goal in a 1-wide passage, another agent waiting: median {ms(lat_passage)} ms"
+          f"   (passage rule {'on' if runner.yield_passage else 'off'})")
     print(f"  1024-agent step, 160x160 empty, median of {steps} (paths interleaved):   plain    blocked")
     for k in parts["plain"]:
         print(f"    {k:<18} {ms(parts['plain'][k])} {ms(parts['blocked'][k])} ms")
