@@ -285,7 +285,7 @@ def plot_study(doc: dict, path: str | os.PathLike) -> None:
 
 def add_arguments(p) -> None:
     p.add_argument("--cells", default="quick", help="'quick' (CI subset), 'paper' (the whole study) or SIZE:DENSITY:N[,N...];... (default: quick)")
-    p.add_argument("--planners", default="primal,odrm:10", help="comma-separated: primal[:greedy|sample[:none|valid[:T[:CLEAR]]]] (default: the model's decision mode, action filter and temperatures; CLEAR: the temperature of agents with no obstacle in view), primal-sample, cbs, odrm:E, lacam, prioritized (default: primal,odrm:10)")
+    p.add_argument("--planners", default="primal,odrm:10", help="comma-separated: primal[:greedy|sample[:none|valid[:T[:CLEAR[:GOAL[:YIELD[:RADIUS[:0|1]]]]]]]] (default: the model's decision rule; CLEAR: the temperature of agents with no obstacle in view, GOAL of agents on their goal while no agent within RADIUS steps is off its goal, YIELD: the blocking prediction above which an agent on its goal gives way, 1/0: the passage rule on/off), primal-sample, cbs, odrm:E, lacam, prioritized (default: primal,odrm:10)")
     p.add_argument("--instances", type=int, default=20, help="instances per cell (default 20)")
     p.add_argument("--model", help="model file (default: the shipped model)")
     p.add_argument("--seed", type=int, default=0, help="seed of the instances and of sampled decisions")
