@@ -10,11 +10,17 @@ validation seeds 0..), ``mazes`` (the toolbox's maze generator at the benchmark'
 and ``warehouse`` (the toolbox's warehouse with wall width 10: starts on the side bays, goals beside the shelves).
 Starts and goals come from a POGEMA environment reset with the instance's seed.  Each instance is
 ``KIND-AGENTS-SEED.map`` and ``.scen`` (MovingAI; x the column, y the row from the top).
+
+With ``--lifelong`` the environment is POGEMA's lifelong one and each instance is ``KIND-AGENTS-SEED.map``
+and ``.tasks.json`` (``primal lifelong --tasks``): every agent's start and the sequence of goals POGEMA's
+own per-agent generators hand out (``get_lifelong_targets_xy``), long enough for the episode, which is
+POGEMA's lifelong horizon for the kind (``--steps`` overrides it).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +32,9 @@ from pogema_toolbox.generators.warehouse_generator import WarehouseConfig, gener
 # The benchmark's mazes are about 21x21 (the toolbox's defaults make 7-11 cells a side).
 MAZES = MazeRangeSettings(width_min=17, width_max=21, height_min=17, height_max=21)
 DEFAULT_CELLS = "random:16,random:32,random:64,mazes:16,mazes:32,mazes:64,warehouse:64,warehouse:128"
+LIFELONG_CELLS = "random:32,random:64,mazes:32,mazes:64,warehouse:128"
+MAX_SKIPPED = 50  # maps without a placement before a cell is given up (the warehouse's bays hold fewer than 192)
+LIFELONG_STEPS = {"random": 256, "mazes": 128, "warehouse": 256}  # the POGEMA benchmark's lifelong horizons
 
 
 def make_map(kind: str, seed: int) -> str:
@@ -38,22 +47,49 @@ def make_map(kind: str, seed: int) -> str:
     raise SystemExit(f"pogema_instances: unknown map kind {kind!r} (random, mazes, warehouse)")
 
 
-def starts_and_goals(map_str: str, agents: int, seed: int):
-    """Obstacles (bool [row, col]) and the agents' (row, col) starts and goals from a reset POGEMA env."""
+def starts_and_goals(map_str: str, agents: int, seed: int, lifelong_steps: int | None = None):
+    """Obstacles (bool [row, col]) and the agents' (row, col) starts and goals from a reset POGEMA env; with
+    ``lifelong_steps``, each agent's goal sequence for a lifelong episode that long."""
     cfg = GridConfig(
-        map=map_str, num_agents=agents, seed=seed, max_episode_steps=128, obs_radius=5, on_target="nothing"
+        map=map_str,
+        num_agents=agents,
+        seed=seed,
+        max_episode_steps=lifelong_steps or 128,
+        obs_radius=5,
+        on_target="restart" if lifelong_steps else "nothing",
     )
     env = pogema_v0(grid_config=cfg)
     env.reset(seed=seed)
     grid = env.unwrapped.grid
     obstacles = np.asarray(grid.get_obstacles(ignore_borders=True), dtype=bool)
-    return obstacles, grid.get_agents_xy(ignore_borders=True), grid.get_targets_xy(ignore_borders=True)
+    starts = grid.get_agents_xy(ignore_borders=True)
+    if lifelong_steps:
+        return obstacles, starts, env.unwrapped.get_lifelong_targets_xy(ignore_borders=True)
+    return obstacles, starts, grid.get_targets_xy(ignore_borders=True)
 
 
-def write_instance(out: Path, name: str, obstacles: np.ndarray, starts, goals) -> None:
+def write_map(out: Path, name: str, obstacles: np.ndarray) -> None:
     h, w = obstacles.shape
     rows = ["".join("@" if b else "." for b in row) for row in obstacles]
     (out / f"{name}.map").write_text(f"type octile\nheight {h}\nwidth {w}\nmap\n" + "\n".join(rows) + "\n")
+
+
+def write_tasks(out: Path, name: str, steps: int, starts, sequences) -> None:
+    doc = {
+        "map": f"{name}.map",
+        "max_steps": steps,
+        "source": "POGEMA 1.4.0 lifelong (on_target=restart), get_lifelong_targets_xy",
+        "agents": [
+            {"start": [int(c), int(r)], "goals": [[int(gc), int(gr)] for gr, gc in seq]}
+            for (r, c), seq in zip(starts, sequences)
+        ],
+    }
+    (out / f"{name}.tasks.json").write_text(json.dumps(doc) + "\n")
+
+
+def write_instance(out: Path, name: str, obstacles: np.ndarray, starts, goals) -> None:
+    write_map(out, name, obstacles)
+    h, w = obstacles.shape
     lines = ["version 1"]
     for (sr, sc), (gr, gc) in zip(starts, goals):
         lines.append(f"0\t{name}.map\t{w}\t{h}\t{sc}\t{sr}\t{gc}\t{gr}\t0")
@@ -63,23 +99,34 @@ def write_instance(out: Path, name: str, obstacles: np.ndarray, starts, goals) -
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True, help="folder to write the instances to")
-    p.add_argument("--cells", default=DEFAULT_CELLS, help=f"KIND:AGENTS,... (default {DEFAULT_CELLS})")
+    p.add_argument("--cells", help=f"KIND:AGENTS,... (default {DEFAULT_CELLS}; with --lifelong {LIFELONG_CELLS})")
+    p.add_argument("--lifelong", action="store_true", help="lifelong instances: task files of goal sequences")
+    p.add_argument("--steps", type=int, help="--lifelong: episode length (default: POGEMA's for the map kind)")
     p.add_argument(
         "--instances", type=int, default=8, help="instances per cell (the first N seeds POGEMA can place the team on)"
     )
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    for cell in args.cells.split(","):
+    cells = args.cells or (LIFELONG_CELLS if args.lifelong else DEFAULT_CELLS)
+    for cell in cells.split(","):
         kind, agents = cell.split(":")
+        steps = (args.steps or LIFELONG_STEPS[kind]) if args.lifelong else None
         made, seed, skipped = 0, 0, []
         while made < args.instances:
+            name = f"{kind}-{int(agents)}-{seed}"
             try:
-                obstacles, starts, goals = starts_and_goals(make_map(kind, seed), int(agents), seed)
+                obstacles, starts, goals = starts_and_goals(make_map(kind, seed), int(agents), seed, steps)
             except OverflowError:  # POGEMA found no placement for this many agents on this map
                 skipped.append(seed)
+                if len(skipped) >= MAX_SKIPPED:
+                    raise SystemExit(f"pogema_instances: no placement for {cell} on {MAX_SKIPPED} maps") from None
             else:
-                write_instance(out, f"{kind}-{int(agents)}-{seed}", obstacles, starts, goals)
+                if steps:
+                    write_map(out, name, obstacles)
+                    write_tasks(out, name, steps, starts, goals)
+                else:
+                    write_instance(out, name, obstacles, starts, goals)
                 made += 1
             seed += 1
         note = f" (seeds {skipped} skipped: no placement)" if skipped else ""

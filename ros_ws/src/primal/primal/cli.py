@@ -20,6 +20,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     from . import evaluate, solve
+    from .lifelong import command as lifelong
     from .training import command as train
     from .training import rerun_curves
 
@@ -29,6 +30,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("solve", help="plan one MovingAI instance and write PLAN.json")
     solve.add_arguments(p)
     p.set_defaults(run=solve.run)
+
+    p = sub.add_parser("lifelong", help="run a team for a fixed number of steps, a new goal on every arrival")
+    lifelong.add_arguments(p)
+    p.set_defaults(run=lifelong.run)
 
     p = sub.add_parser("train", help="train (or resume training) the PRIMAL policy from a config file")
     train.add_arguments(p)

@@ -54,22 +54,31 @@ def validate_plan(
     goals: Sequence[Cell],
     paths: Sequence[Sequence[Cell]],
 ) -> None:
-    """Raise :class:`PlanError` unless ``paths`` solve the instance.
-
-    Checks: one non-empty path per agent, starting on its start and ending on
-    its goal; every cell free and on the map; every step a 4-neighbour move or
-    a wait; no two agents on one cell at one time (vertex conflict) and no two
-    agents swapping cells in one step (edge conflict).
-    """
+    """Raise :class:`PlanError` unless ``paths`` solve the instance: :func:`validate_moves`, and every path
+    ending on its agent's goal."""
     if len(paths) != len(starts) or len(goals) != len(starts):
+        raise PlanError(f"{len(paths)} paths for {len(starts)} agents")
+    for i, p in enumerate(paths):
+        if p and tuple(p[-1]) != tuple(goals[i]):
+            raise PlanError(f"agent {i}: path ends at {tuple(p[-1])}, goal is {tuple(goals[i])}")
+    validate_moves(grid, starts, paths)
+
+
+def validate_moves(grid: np.ndarray, starts: Sequence[Cell], paths: Sequence[Sequence[Cell]]) -> None:
+    """Raise :class:`PlanError` unless ``paths`` obey the MAPF rules, wherever they end (a lifelong run's).
+
+    Checks: one non-empty path per agent, starting on its start; every cell
+    free and on the map; every step a 4-neighbour move or a wait; no two
+    agents on one cell at one time (vertex conflict) and no two agents
+    swapping cells in one step (edge conflict).
+    """
+    if len(paths) != len(starts):
         raise PlanError(f"{len(paths)} paths for {len(starts)} agents")
     for i, p in enumerate(paths):
         if not p:
             raise PlanError(f"agent {i}: empty path")
         if tuple(p[0]) != tuple(starts[i]):
             raise PlanError(f"agent {i}: path starts at {tuple(p[0])}, start is {tuple(starts[i])}")
-        if tuple(p[-1]) != tuple(goals[i]):
-            raise PlanError(f"agent {i}: path ends at {tuple(p[-1])}, goal is {tuple(goals[i])}")
         for t, c in enumerate(p):
             if not is_free(grid, as_cell(c)):
                 raise PlanError(f"agent {i} at t={t}: cell {tuple(c)} is an obstacle or off the map")

@@ -116,6 +116,14 @@ class Progress:
             self._agent_best = self._distances(cells, goals)
             self._agent_last = np.full(len(cells), step, dtype=np.int64)
 
+    def restart_agents(self, step: int, agents: Sequence[int], cells: Sequence[Cell], goals: Sequence[Cell]) -> None:
+        """Mode ``agent``: measure ``agents`` afresh from ``step`` (their goals changed: a lifelong arrival)."""
+        if self.mode != "agent" or not len(agents):
+            return
+        agents = list(agents)
+        self._agent_best[agents] = self._distances([cells[i] for i in agents], [goals[i] for i in agents])
+        self._agent_last[agents] = step
+
     def stalled(self, step: int, cells: Sequence[Cell], goals: Sequence[Cell]) -> bool:
         """Record the state of ``step``; True when there was no progress for ``stall_steps`` steps."""
         if self.mode == "agent":

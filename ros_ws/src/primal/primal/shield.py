@@ -85,7 +85,7 @@ class StepShield:
             raise ValueError(f"{len(self.waited)} waiting times for a team of {len(goals)}")
         self.set_goals(goals)
 
-    def set_goals(self, goals: Sequence) -> None:
+    def set_goals(self, goals: Sequence | np.ndarray) -> None:
         """New goals for the team (same agents); an agent whose goal changed starts waiting afresh."""
         goals = np.asarray(goals, dtype=np.int64).reshape(-1, 2)
         if len(goals) != len(self.waited):

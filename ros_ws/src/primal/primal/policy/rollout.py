@@ -271,6 +271,28 @@ class PolicyRunner:
         return actions.astype(np.int64), probs
 
 
+def policy_actions(
+    runner: PolicyRunner,
+    builder: ObservationBuilder,
+    world: GridWorld,
+    keys: Sequence[Hashable],
+    step: int,
+    shield: StepShield | None = None,
+) -> tuple[np.ndarray, Sequence[int] | None]:
+    """The policy's actions for every agent of ``world`` now, and the order to execute them in: with
+    ``shield``, its conflict-free joint move in leader-first order; without, None (the paper's random order)."""
+    maps, vectors = builder.build(world.positions, world.goals)
+    if shield is not None:
+        # The shield moves agents into cells being vacated: no filter on occupied cells.
+        chosen, probs = runner.decide(keys, maps, vectors, step=step)
+        resolved = shield.resolve(world.positions, probs, chosen)
+        assert resolved is not None, "no planned moves, so the shield always resolves"
+        return resolved
+    valid = world.valid_action_masks() if runner.rule.action_filter == "valid" else None
+    actions, _ = runner.decide(keys, maps, vectors, step=step, valid=valid)
+    return actions, None
+
+
 @dataclass
 class EpisodeResult:
     solved: bool
@@ -310,15 +332,7 @@ class Episode:
         self.solved = self.world.all_on_goal()
 
     def policy_step(self) -> StepResult:
-        maps, vectors = self.builder.build(self.world.positions, self.world.goals)
-        if self.shield is not None:
-            # The shield moves agents into cells being vacated: no filter on occupied cells.
-            chosen, probs = self.runner.decide(self.keys, maps, vectors, step=self.steps)
-            actions, order = self.shield.resolve(self.world.positions, probs, chosen)  # type: ignore[misc]
-            return self.execute(actions, order)
-        valid = self.world.valid_action_masks() if self.runner.rule.action_filter == "valid" else None
-        actions, _ = self.runner.decide(self.keys, maps, vectors, step=self.steps, valid=valid)
-        return self.execute(actions)
+        return self.execute(*policy_actions(self.runner, self.builder, self.world, self.keys, self.steps, self.shield))
 
     def execute(self, actions: Actions, order: Actions | None = None) -> StepResult:
         result = self.world.step(actions, order=order)

@@ -1,0 +1,197 @@
+"""``primal lifelong``: run a team for a fixed number of steps, each agent handed its next goal on arrival.
+
+    primal lifelong --map FILE.map (--tasks TASKS.json | --agents N) [--steps T]
+                    --planner {primal,primal+shield,primal+shield+rescue,pibt,lacam}
+                    [--time-limit-per-step S] [--window W] [--stall-steps S] [--shield-patience STEPS]
+                    [--model PATH] [--seed K] [--no-progress] --out RUN.json
+
+Goals come from the task file, or are drawn (``--agents N``: N starts and every goal drawn with ``--seed``).
+RUN.json holds ``planner``, ``steps``, ``throughput`` (goals reached by the team per step),
+``goals_reached`` (per agent), ``paths`` (one list of ``[x, y]`` per agent in MovingAI coordinates,
+timestep 0 the start, ``steps + 1`` long), ``runtime_s``, ``step_time_ms`` (``median``, ``p95``,
+``max``) and ``steps_over_time_limit``; with a rescue, ``policy_step_share`` (steps the policy decided)
+and ``rescues``.  The paths pass the plan validator's move rules before they are written; the exit status
+is 0 whenever the planner ran.
+
+``lacam`` is the centralized reference: LaCAM plans the current goals from the current cells and its plan
+is followed for ``--window`` steps (RHCR's rolling horizon); ``--time-limit-per-step`` bounds each call,
+and a step it cannot plan in time goes to plain PIBT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+import numpy as np
+
+from ..errors import InputError
+from ..files import write_atomic
+from ..grid import world_to_movingai
+from ..movingai import read_map
+from ..plans import validate_moves
+from ..rescue import DEFAULT_STALL_STEPS
+from ..shield import DEFAULT_PATIENCE
+from .run import DEFAULT_WINDOW, LifelongResult, ShieldPlanner, WindowPlanner, run_lifelong
+from .tasks import DEFAULT_DRAWN_STEPS, DrawnGoals, GoalSequences, read_tasks
+
+PLANNERS = ("primal", "primal+shield", "primal+shield+rescue", "pibt", "lacam")
+DEFAULT_STEP_TIME_LIMIT_S = 1.0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--map", required=True, help="MovingAI .map file")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--tasks", help="task file (TASKS.json): each agent's start and sequence of goals")
+    source.add_argument("--agents", type=int, help="team size, starts and goals drawn with --seed")
+    p.add_argument(
+        "--steps", type=int, help=f"steps to run (default: the task file's max_steps; {DEFAULT_DRAWN_STEPS} drawn)"
+    )
+    p.add_argument("--planner", required=True, choices=PLANNERS)
+    p.add_argument(
+        "--time-limit-per-step",
+        type=float,
+        default=DEFAULT_STEP_TIME_LIMIT_S,
+        metavar="S",
+        help=f"seconds a step may take: bounds each LaCAM call; steps past it are counted "
+        f"(default {DEFAULT_STEP_TIME_LIMIT_S:g})",
+    )
+    p.add_argument(
+        "--window",
+        type=int,
+        default=DEFAULT_WINDOW,
+        metavar="W",
+        help=f"lacam and the rescue: steps of each plan followed before replanning (default {DEFAULT_WINDOW})",
+    )
+    p.add_argument(
+        "--stall-steps",
+        type=int,
+        default=DEFAULT_STALL_STEPS,
+        help="primal+shield+rescue: steps an agent may go without coming closer to its goal before LaCAM takes "
+        f"the team for half as many steps (default {DEFAULT_STALL_STEPS})",
+    )
+    p.add_argument(
+        "--shield-patience",
+        type=int,
+        default=DEFAULT_PATIENCE,
+        metavar="STEPS",
+        help=f"primal+shield: steps off its goal after which an agent ranks by true distance (default "
+        f"{DEFAULT_PATIENCE})",
+    )
+    p.add_argument("--model", help="model file of the learned policy (default: the shipped model)")
+    p.add_argument("--seed", type=int, default=0, help="seed of drawn starts and goals, the policy and the world")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, help="RUN.json to write")
+
+
+def _check_args(args) -> None:
+    for name, value, low in (
+        ("--agents", args.agents, 1),
+        ("--steps", args.steps, 1),
+        ("--window", args.window, 1),
+        ("--stall-steps", args.stall_steps, 2),
+        ("--shield-patience", args.shield_patience, 0),
+    ):
+        if value is not None and value < low:
+            raise InputError(name, f"must be at least {low}, got {value}")
+    if not args.time_limit_per_step > 0:
+        raise InputError("--time-limit-per-step", f"must be positive, got {args.time_limit_per_step:g}")
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(out_dir):
+        raise InputError("--out", f"directory {out_dir} does not exist")
+
+
+def drawn_starts(grid: np.ndarray, agents: int, seed: int) -> list[tuple[int, int]]:
+    """``agents`` distinct free cells, each with a free neighbour (so that a goal can be drawn), seeded."""
+    from ..planners.astar import distance_cache
+
+    cache = distance_cache(grid)
+    candidates = [v for v in range(cache.size) if cache.free[v] and cache.nbrs[v]]
+    if agents > len(candidates):
+        raise InputError("--agents", f"{agents} agents do not fit on the map's {len(candidates)} usable cells")
+    picked = np.random.default_rng([int(seed), 1 << 20]).choice(len(candidates), agents, replace=False)
+    return [cache.cell(candidates[int(k)]) for k in picked]
+
+
+def _planner_factory(args, grid):
+    if args.planner == "pibt":
+        return lambda goals: ShieldPlanner(grid, goals, args.seed), None
+    if args.planner == "lacam":
+        return lambda goals: WindowPlanner(grid, goals, args.window, args.time_limit_per_step, args.seed), None
+    try:
+        from ..policy.rollout import PolicyRunner
+        from .policy import PolicyPlanner, RescuedPlanner
+    except ModuleNotFoundError as e:
+        if not (e.name or "").startswith(("primal.policy", "torch")):
+            raise
+        raise InputError("--planner", f"{args.planner!r} needs the policy package and torch") from None
+    runner = PolicyRunner.from_file(args.model, seed=args.seed)
+    patience = None if args.planner == "primal" else args.shield_patience
+    made: list = []
+
+    def make(goals):
+        planner = PolicyPlanner(runner, grid, goals, patience, args.seed)
+        if args.planner == "primal+shield+rescue":
+            rescue = WindowPlanner(grid, goals, args.window, args.time_limit_per_step, args.seed)
+            planner = RescuedPlanner(planner, rescue, grid, args.stall_steps)
+        made.append(planner)
+        return planner
+
+    return make, made
+
+
+def run_document(args, grid: np.ndarray, starts, goals, steps: int) -> dict:
+    """RUN.json's document for one run (see the module text)."""
+    factory, made = _planner_factory(args, grid)
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps, desc=args.planner, unit="step", dynamic_ncols=True)
+    try:
+        result: LifelongResult = run_lifelong(
+            grid, starts, goals, steps, factory, seed=args.seed, on_step=(lambda t, w: bar.update()) if bar else None
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    validate_moves(grid, starts, result.paths)
+    h = grid.shape[0]
+    doc = {
+        "planner": args.planner,
+        "steps": steps,
+        "agents": len(starts),
+        "throughput": result.throughput,
+        "goals_reached": result.goals_reached,
+        "runtime_s": result.runtime_s,
+        "step_time_ms": result.step_time_ms(),
+        "steps_over_time_limit": sum(t > args.time_limit_per_step for t in result.step_times_s),
+    }
+    planner = made[0] if made else None
+    if planner is not None and hasattr(planner, "rescues"):
+        doc["policy_step_share"] = planner.policy_steps / steps
+        doc["rescues"] = planner.rescues
+    doc["paths"] = [[list(world_to_movingai(c, h)) for c in p] for p in result.paths]
+    return doc
+
+
+def run(args: argparse.Namespace) -> int:
+    _check_args(args)
+    grid = read_map(args.map)
+    if args.tasks is not None:
+        tasks = read_tasks(args.tasks, grid)
+        starts, goals, steps = tasks.starts, GoalSequences(tasks.goals), tasks.max_steps
+    else:
+        starts = drawn_starts(grid, args.agents, args.seed)
+        goals, steps = DrawnGoals(grid, starts, args.seed), DEFAULT_DRAWN_STEPS
+    steps = args.steps or steps
+    doc = run_document(args, grid, starts, goals, steps)
+    with write_atomic(args.out) as tmp:
+        tmp.write_text(json.dumps(doc) + "\n", encoding="utf-8")
+    t = doc["step_time_ms"]
+    print(
+        f"{args.planner}: {len(starts)} agents, {steps} steps, {sum(doc['goals_reached'])} goals, "
+        f"throughput {doc['throughput']:.3f}, step median {t['median']:.1f} ms (p95 {t['p95']:.1f}) -> {args.out}"
+    )
+    return 0

@@ -1,0 +1,224 @@
+"""Lifelong runs: every arrival hands the agent its next goal, for a fixed number of steps.
+
+The rule is POGEMA's, so throughputs compare.  For t = 1..T, an agent that
+stands on its current goal after step t has reached it: that counts one goal,
+and its next goal applies from step t on (the planner's decision for step
+t + 1 already sees it).  Step 0 never counts, so an agent that starts on its
+goal counts it at step 1 if it is still there.  A goal equal to the one before
+counts again the next step.  Throughput = goals reached by the team / T.
+
+The world is PRIMAL's gridworld (:class:`primal.world.GridWorld`): a step
+planner returns each agent's action and, for a conflict-free joint move, the
+leader-first order it executes in; without an order the paper's rule applies
+(random order, a move into an occupied cell fails).  Step planners:
+
+* :class:`ShieldPlanner`, plain PIBT (the collision shield ranking by true
+  distance): lifelong by nature, the heuristic baseline;
+* :class:`WindowPlanner`, RHCR's idea with LaCAM: a complete plan to the
+  current goals, replanned every ``window`` steps, the centralized reference;
+* the learned policy, under the paper's rule or through the shield, with or
+  without a complete planner taking over a stalled team
+  (:mod:`primal.lifelong.policy`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from ..grid import Cell, action_between
+from ..planners import lacam
+from ..planners.astar import INF, distance_cache
+from ..planners.pibt import leader_first_order
+from ..plans import pad_paths
+from ..shield import StepShield
+from ..world import GridWorld
+from .tasks import GoalSource
+
+# Steps of each plan followed: replanned from scratch every step, LaCAM's first plans undo each other and the team
+# livelocks (24 agents in a 13x13 maze, 200 steps: 9 goals at 1, 30 at 4, 77 at 16; plain PIBT 118).
+DEFAULT_WINDOW = 16
+
+
+class StepPlanner(Protocol):
+    """Decides one lifelong step for the whole team."""
+
+    def step(self, world: GridWorld) -> tuple[np.ndarray, Sequence[int] | None]:
+        """Actions (int (n,)) for the world's state, and the order to execute them in (None: random)."""
+        ...
+
+    def after_step(self, world: GridWorld, arrived: np.ndarray) -> None:
+        """The step was executed; ``arrived`` (agent indices) reached their goal and ``world.goals`` already
+        holds their next one."""
+        ...
+
+
+class ShieldPlanner:
+    """Plain PIBT through the collision shield (true-distance ranking, swap technique, no rotations)."""
+
+    def __init__(self, grid: np.ndarray, goals: Sequence[Cell], seed: int = 0):
+        self.shield = StepShield(grid, goals, seed=seed, patience=0)
+
+    def step(self, world: GridWorld) -> tuple[np.ndarray, Sequence[int] | None]:
+        resolved = self.shield.resolve(world.positions, None)
+        assert resolved is not None, "no planned moves, so the shield always resolves"
+        return resolved
+
+    def after_step(self, world: GridWorld, arrived: np.ndarray) -> None:
+        follow_goals(self.shield, world, arrived)
+
+
+def follow_goals(shield: StepShield, world: GridWorld, arrived: np.ndarray) -> None:
+    """Count the executed step in ``shield`` (on the goals it was decided for), then give it the new goals."""
+    shield.advance(world.positions)
+    if len(arrived):
+        shield.set_goals(world.goals)
+
+
+class WindowPlanner:
+    """LaCAM on the current goals from the current cells, its plan followed for ``window`` steps, then replanned
+    (RHCR's rolling horizon).  An agent that arrives in between waits for the next plan.  A plan that fails in
+    ``time_limit`` seconds (or has no solution) leaves the step to plain PIBT."""
+
+    def __init__(
+        self, grid: np.ndarray, goals: Sequence[Cell], window: int = DEFAULT_WINDOW, time_limit: float = 1.0, seed=0
+    ):
+        if window < 1:
+            raise ValueError(f"window must be at least 1, got {window}")
+        self.window, self.time_limit, self.seed = window, time_limit, seed
+        self.fallback = ShieldPlanner(grid, goals, seed)
+        self._plan: list[list[Cell]] = []  # configurations, the first one the cells the plan starts from
+        self._at = 0
+        self.plans = self.fallbacks = 0
+
+    def restart(self) -> None:
+        """Plan afresh at the next step (the team was moved by someone else meanwhile)."""
+        self._plan, self._at = [], 0
+
+    def _replan(self, world: GridWorld) -> None:
+        here = [(int(x), int(y)) for x, y in world.positions]
+        goals = distinct_goals(world.grid, here, [(int(x), int(y)) for x, y in world.goals])
+        res = lacam.plan(
+            world.grid, here, goals, time_limit=self.time_limit, seed=self.seed + self.plans, rotations=False
+        )
+        self.plans += 1
+        self._at = 0
+        self._plan = [list(c) for c in zip(*pad_paths(res.paths))] if res.solved else []
+
+    def step(self, world: GridWorld) -> tuple[np.ndarray, Sequence[int] | None]:
+        if self._at % self.window == 0 or self._at + 1 >= len(self._plan):
+            self._replan(world)
+        if self._at + 1 >= len(self._plan):  # no plan, or every agent already on its goal
+            if not self._plan:
+                self.fallbacks += 1
+            return self.fallback.step(world)
+        before, after = self._plan[self._at], self._plan[self._at + 1]
+        self._at += 1
+        order = leader_first_order(before, after)
+        if order is None:  # planned with rotations; cannot happen with rotations=False
+            raise RuntimeError(f"LaCAM's plan rotates agents at step {world.t}")
+        return np.array([action_between(a, b) for a, b in zip(before, after)], dtype=np.int64), order
+
+    def after_step(self, world: GridWorld, arrived: np.ndarray) -> None:
+        self.fallback.after_step(world, arrived)
+
+
+def distinct_goals(grid: np.ndarray, cells: Sequence[Cell], goals: Sequence[Cell]) -> list[Cell]:
+    """Goals for a complete planner, which needs them distinct: where agents share a goal, the one nearest to it
+    keeps it and each other one heads for the nearest cell to it that no agent has as its goal yet."""
+    cache = distance_cache(grid)
+    wanted: dict[Cell, list[int]] = {}
+    for i, (x, y) in enumerate(goals):
+        wanted.setdefault((int(x), int(y)), []).append(i)
+    out: list[Cell] = [(int(x), int(y)) for x, y in goals]
+    taken = set(out)
+    for goal, agents in wanted.items():
+        if len(agents) < 2:
+            continue
+        d = cache.dist(cache.index(goal))
+        agents.sort(key=lambda i: d[cache.index(cells[i])])
+        around = sorted((v for v in range(cache.size) if d[v] < INF), key=d.__getitem__)
+        spare = (cache.cell(v) for v in around if cache.cell(v) not in taken)
+        for i in agents[1:]:
+            out[i] = next(spare)
+            taken.add(out[i])
+    return out
+
+
+@dataclass
+class LifelongResult:
+    steps: int
+    goals_reached: list[int]  # per agent
+    paths: list[list[Cell]]  # per agent, timestep 0 the start, length steps + 1 (world frame)
+    runtime_s: float
+    step_times_s: list[float]
+    arrivals: list[tuple[int, int]] = field(default_factory=list)  # (step, agent) in order
+
+    @property
+    def throughput(self) -> float:
+        return sum(self.goals_reached) / self.steps if self.steps else 0.0
+
+    def step_time_ms(self) -> dict[str, float]:
+        t = np.asarray(self.step_times_s, dtype=np.float64) * 1e3
+        if not len(t):
+            return {"median": 0.0, "p95": 0.0, "max": 0.0}
+        return {"median": float(np.median(t)), "p95": float(np.percentile(t, 95)), "max": float(t.max())}
+
+
+def run_lifelong(
+    grid: np.ndarray,
+    starts: Sequence[Cell],
+    goals: GoalSource,
+    steps: int,
+    planner_factory: Callable[[Sequence[Cell]], StepPlanner],
+    seed: int = 0,
+    on_step: Callable[[int, GridWorld], None] | None = None,
+) -> LifelongResult:
+    """Run ``steps`` lifelong steps; ``planner_factory(first_goals)`` makes the step planner.  ``seed`` drives
+    the world's random execution order (used only by planners that give no order); ``on_step(t, world)``
+    (a progress bar, say) is called after each step."""
+    if steps < 1:
+        raise ValueError(f"steps must be at least 1, got {steps}")
+    first = goals.first_goals()
+    world = GridWorld(grid, starts, first, rng=np.random.default_rng(seed))
+    planner = planner_factory(first)
+    reached = [0] * world.num_agents
+    paths = [[(int(x), int(y))] for x, y in world.positions]
+    arrivals: list[tuple[int, int]] = []
+    times: list[float] = []
+    t0 = time.perf_counter()
+    for t in range(1, steps + 1):
+        ts = time.perf_counter()
+        actions, order = planner.step(world)
+        world.step(actions, order=order)
+        arrived = np.flatnonzero(world.on_goal())
+        for i in arrived.tolist():
+            reached[i] += 1
+            arrivals.append((t, i))
+            here = (int(world.positions[i, 0]), int(world.positions[i, 1]))
+            world.goals[i] = goals.next_goal(i, here)
+        planner.after_step(world, arrived)
+        times.append(time.perf_counter() - ts)
+        for path, (x, y) in zip(paths, world.positions):
+            path.append((int(x), int(y)))
+        if on_step is not None:
+            on_step(t, world)
+    return LifelongResult(steps, reached, paths, time.perf_counter() - t0, times, arrivals)
+
+
+def count_arrivals(paths: Sequence[Sequence[Cell]], goals: GoalSource) -> list[int]:
+    """Goals reached per agent by ``paths`` under the lifelong rule, replayed with a fresh goal source (the
+    check a run's own count must agree with)."""
+    current = goals.first_goals()
+    reached = [0] * len(paths)
+    for i, path in enumerate(paths):
+        for cell in path[1:]:
+            cell = (int(cell[0]), int(cell[1]))
+            if cell == tuple(current[i]):
+                reached[i] += 1
+                current[i] = goals.next_goal(i, cell)
+    return reached

@@ -1,0 +1,103 @@
+"""Lifelong: throughput of the policy (with and without the collision shield, with the rescue), plain PIBT and
+LaCAM's rolling horizon on the same POGEMA-generated task files, beside the POGEMA benchmark's anchors.
+
+    .venv-pogema/bin/python scripts/pogema_instances.py --lifelong --out data/lifelong   # once (see that script)
+    python scripts/bench_lifelong.py --instances data/lifelong [--planners primal,primal+shield,pibt,lacam]
+
+Prints one row per cell (map kind and team size) and planner: the mean throughput (goals reached by the
+team per step, POGEMA's rule) over the cell's instances, its lowest and highest, the step times (the
+median of the runs' medians, the highest of their 95th percentiles), the steps over the per-step limit,
+and the anchors: RHCR
+and Follower, means over the POGEMA benchmark's own instances (its raw data).  Every run's paths are
+validated (:func:`primal.plans.validate_moves`) as ``primal lifelong`` does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from primal.lifelong import command
+from primal.lifelong.tasks import GoalSequences, read_tasks
+from primal.movingai import read_map
+
+NAME = re.compile(r"^(?P<kind>[a-z]+)-(?P<agents>\d+)-(?P<seed>\d+)\.tasks\.json$")
+# POGEMA benchmark, LMAPF, mean throughput over its instances: (RHCR, Follower).  Its warehouse is 33x46;
+# pogema-toolbox's generator makes 28x64 ones, so that row compares maps of one kind, not the same map.
+ANCHORS = {
+    ("random", 32): (2.29, 1.80),
+    ("random", 64): (3.82, 2.42),
+    ("mazes", 32): (1.70, 1.34),
+    ("mazes", 64): (2.59, 1.65),
+    ("warehouse", 128): (3.49, 3.15),
+    ("warehouse", 192): (1.57, 3.94),
+}
+
+
+def planner_args(planner: str, extra: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    command.add_arguments(p)
+    return p.parse_args(["--map", "-", "--agents", "1", "--out", "-", "--planner", planner, "--no-progress", *extra])
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--instances", required=True, help="folder of KIND-AGENTS-SEED.tasks.json and their maps")
+    p.add_argument("--planners", default="primal,primal+shield,primal+shield+rescue,pibt,lacam")
+    p.add_argument("--cells", help="KIND:AGENTS,... to run (default: every cell in the folder)")
+    p.add_argument("--limit", type=int, help="at most this many instances per cell")
+    p.add_argument("--window", type=int, help="LaCAM's window (default: primal lifelong's)")
+    p.add_argument("--stall-steps", type=int, help="the rescue's stall (default: primal lifelong's)")
+    p.add_argument("--model", help="model file (default: the shipped model)")
+    args = p.parse_args()
+    cells: dict[tuple[str, int], list[Path]] = defaultdict(list)
+    for f in sorted(Path(args.instances).glob("*.tasks.json")):
+        m = NAME.match(f.name)
+        if m:
+            cells[(m["kind"], int(m["agents"]))].append(f)
+    if args.cells:
+        wanted = {(k, int(a)) for k, a in (c.split(":") for c in args.cells.split(","))}
+        cells = {c: fs for c, fs in cells.items() if c in wanted}
+    if not cells:
+        print(f"bench_lifelong: no KIND-AGENTS-SEED.tasks.json in {args.instances}", file=sys.stderr)
+        return 2
+    extra = []
+    for flag, value in (("--window", args.window), ("--stall-steps", args.stall_steps), ("--model", args.model)):
+        if value is not None:
+            extra += [flag, str(value)]
+    print(
+        f"{'cell':<16} {'planner':<22} {'throughput':>10} {'min':>6} {'max':>6} {'step ms':>8} {'p95':>7} "
+        f"{'over':>5} {'RHCR':>6} {'Follower':>8}"
+    )
+    for (kind, agents), files in sorted(cells.items()):
+        files = files[: args.limit] if args.limit else files
+        rhcr, follower = ANCHORS.get((kind, agents), (float("nan"), float("nan")))
+        for planner in args.planners.split(","):
+            pargs = planner_args(planner, extra)
+            throughput, medians, p95s, over = [], [], [], 0
+            for f in tqdm(files, desc=f"{kind}@{agents} {planner}", leave=False, file=sys.stderr):
+                grid = read_map(f.with_name(f.name.replace(".tasks.json", ".map")))
+                tasks = read_tasks(f, grid)
+                pargs.seed = int(NAME.match(f.name)["seed"])
+                doc = command.run_document(pargs, grid, tasks.starts, GoalSequences(tasks.goals), tasks.max_steps)
+                throughput.append(doc["throughput"])
+                medians.append(doc["step_time_ms"]["median"])
+                p95s.append(doc["step_time_ms"]["p95"])
+                over += doc["steps_over_time_limit"]
+            print(
+                f"{kind + '@' + str(agents):<16} {planner:<22} {np.mean(throughput):>10.2f} "
+                f"{min(throughput):>6.2f} {max(throughput):>6.2f} {np.median(medians):>8.1f} {max(p95s):>7.1f} "
+                f"{over:>5} {rhcr:>6.2f} {follower:>8.2f}",
+                flush=True,
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
