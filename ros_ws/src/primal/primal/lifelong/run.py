@@ -30,10 +30,9 @@ from typing import Protocol
 
 import numpy as np
 
-from ..grid import Cell, action_between
+from ..grid import Cell
 from ..planners import lacam
 from ..planners.astar import INF, distance_cache
-from ..planners.pibt import leader_first_order
 from ..plans import pad_paths
 from ..shield import StepShield
 from ..world import GridWorld
@@ -81,8 +80,10 @@ def follow_goals(shield: StepShield, world: GridWorld, arrived: np.ndarray) -> N
 
 class WindowPlanner:
     """LaCAM on the current goals from the current cells, its plan followed for ``window`` steps, then replanned
-    (RHCR's rolling horizon).  An agent that arrives in between waits for the next plan.  A plan that fails in
-    ``time_limit`` seconds (or has no solution) leaves the step to plain PIBT."""
+    (RHCR's rolling horizon).  An agent that arrives in between leaves the plan: plain PIBT moves it towards its
+    next goal around the planned agents, whose moves are fixed (the shield's planned moves).  A step the shield
+    cannot fit round the plan is replanned at once; a plan that fails in ``time_limit`` seconds (or has no
+    solution) leaves the step to plain PIBT."""
 
     def __init__(
         self, grid: np.ndarray, goals: Sequence[Cell], window: int = DEFAULT_WINDOW, time_limit: float = 1.0, seed=0
@@ -92,6 +93,7 @@ class WindowPlanner:
         self.window, self.time_limit, self.seed = window, time_limit, seed
         self.fallback = ShieldPlanner(grid, goals, seed)
         self._plan: list[list[Cell]] = []  # configurations, the first one the cells the plan starts from
+        self._goals = np.zeros((0, 2), dtype=np.int64)  # the goals it was planned for
         self._at = 0
         self.plans = self.fallbacks = 0
 
@@ -108,24 +110,28 @@ class WindowPlanner:
         self.plans += 1
         self._at = 0
         self._plan = [list(c) for c in zip(*pad_paths(res.paths))] if res.solved else []
+        self._goals = world.goals.copy()
+
+    def _planned_step(self, world: GridWorld) -> tuple[np.ndarray, Sequence[int]] | None:
+        after = self._plan[self._at + 1]
+        on_plan = np.flatnonzero(np.all(self._goals == world.goals, axis=1)).tolist()
+        return self.fallback.shield.resolve(world.positions, None, planned={i: after[i] for i in on_plan})
 
     def step(self, world: GridWorld) -> tuple[np.ndarray, Sequence[int] | None]:
         if self._at % self.window == 0 or self._at + 1 >= len(self._plan):
             self._replan(world)
-        if self._at + 1 >= len(self._plan):  # no plan, or every agent already on its goal
-            if not self._plan:
-                self.fallbacks += 1
+        resolved = self._planned_step(world) if self._at + 1 < len(self._plan) else None
+        if resolved is None and self._at:  # the plan no longer fits the team: plan again from here
+            self._replan(world)
+            resolved = self._planned_step(world) if self._at + 1 < len(self._plan) else None
+        if resolved is None:  # no plan, or every agent on its goal
+            self.fallbacks += not self._plan
             return self.fallback.step(world)
-        before, after = self._plan[self._at], self._plan[self._at + 1]
         self._at += 1
-        order = leader_first_order(before, after)
-        if order is None:  # planned with rotations; cannot happen with rotations=False
-            raise RuntimeError(f"LaCAM's plan rotates agents at step {world.t}")
-        return np.array([action_between(a, b) for a, b in zip(before, after)], dtype=np.int64), order
+        return resolved
 
     def after_step(self, world: GridWorld, arrived: np.ndarray) -> None:
         self.fallback.after_step(world, arrived)
-
 
 def distinct_goals(grid: np.ndarray, cells: Sequence[Cell], goals: Sequence[Cell]) -> list[Cell]:
     """Goals for a complete planner, which needs them distinct: where agents share a goal, the one nearest to it
