@@ -311,3 +311,21 @@ def test_bad_config_is_one_line(tmp_path):
     r = run_train(tmp_path / "bad.yaml", tmp_path / "run")
     assert r.returncode != 0
     assert "unknown fields ['learning_rat']" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("lifelong", [False, True])
+def test_a_dagger_demonstration_starts_where_the_shielded_policy_left_the_team(lifelong):
+    from primal.plans import validate_plan
+    from primal.policy.rollout import PolicyRunner
+
+    dist = TrainingDistribution(sizes=(12,), size_weights=(1.0,), num_agents=10, map_kinds=("maze",))
+    runner = PolicyRunner.from_file(None, mode="sample", seed=0)
+    demo = None
+    rng = np.random.default_rng(3)
+    while demo is None:
+        demo = expert_demo(rng, dist, 2.0, 5.0, 256, runner, 12, "lacam", shield_patience=8, lifelong=lifelong)
+    starts = [tuple(c) for c in demo.paths[0].tolist()]
+    goals = [tuple(c) for c in demo.goals.tolist()]
+    validate_plan(demo.grid, starts, goals, [[tuple(c) for c in demo.paths[:, i].tolist()] for i in range(10)])
+    assert len(set(goals)) == 10

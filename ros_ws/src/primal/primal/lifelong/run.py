@@ -162,6 +162,7 @@ class LifelongResult:
     paths: list[list[Cell]]  # per agent, timestep 0 the start, length steps + 1 (world frame)
     runtime_s: float
     step_times_s: list[float]
+    goals: list[Cell] = field(default_factory=list)  # each agent's goal after the last step
     arrivals: list[tuple[int, int]] = field(default_factory=list)  # (step, agent) in order
 
     @property
@@ -213,7 +214,8 @@ def run_lifelong(
             path.append((int(x), int(y)))
         if on_step is not None:
             on_step(t, world)
-    return LifelongResult(steps, reached, paths, time.perf_counter() - t0, times, arrivals)
+    final_goals = [(int(x), int(y)) for x, y in world.goals]
+    return LifelongResult(steps, reached, paths, time.perf_counter() - t0, times, final_goals, arrivals)
 
 
 def count_arrivals(paths: Sequence[Sequence[Cell]], goals: GoalSource) -> list[int]:

@@ -121,6 +121,9 @@ class TrainConfig:
     """How the policy's steps are resolved in those prefixes: None = the paper's rule; a number = the
     collision shield with that patience (:mod:`primal.shield`), so the expert is shown the states a
     shielded fleet gets into."""
+    dagger_lifelong: float = 0.0
+    """Share of those prefixes run in lifelong mode (:mod:`primal.lifelong`: drawn goals, the next one on each
+    arrival), the expert then planning to the goals the agents hold: states of a fleet that never settles."""
     demo_workers: int = 1
     """Background processes generating fresh demonstrations (0 = use demo_dirs only)."""
     torch_threads: int = 1
@@ -171,6 +174,7 @@ class TrainConfig:
                 "dagger_shield_patience must be at least 0",
             ),
             (0.0 <= self.imitation_probability <= 1.0, "imitation_probability must be in [0, 1]"),
+            (0.0 <= self.dagger_lifelong <= 1.0, "dagger_lifelong must be in [0, 1]"),
             (0.0 < self.gamma <= 1.0, "gamma must be in (0, 1]"),
             (self.update_every >= 1 and self.episode_length >= 1, "update_every and episode_length must be positive"),
             (len(self.sizes) == len(self.size_weights), "sizes and size_weights must have the same length"),
@@ -246,6 +250,7 @@ RESUMABLE_CHANGES = frozenset(
         "demo_dirs",
         "dagger_probability",
         "dagger_max_prefix",
+        "dagger_lifelong",
         "imitation_probability",
         "imitation_warmup_rounds",
     }

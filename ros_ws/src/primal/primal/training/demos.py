@@ -51,6 +51,7 @@ def expert_demo(
     prefix_steps: int = 0,
     expert: str = "odrm",
     shield_patience: int | None = None,
+    lifelong: bool = False,
 ) -> Demo | None:
     """One demonstration on a fresh world, or None when the expert gave up (timeout, no solution, too long).
 
@@ -58,15 +59,35 @@ def expert_demo(
     the policy first acts alone for ``prefix_steps`` steps (through the
     collision shield with ``shield_patience``, if given) and the expert
     plans from where it left the agents (DAgger-style: the expert is shown
-    the states the policy itself gets into, not only its own).  ``expert``
+    the states the policy itself gets into, not only its own).  With
+    ``lifelong`` that prefix is a lifelong run (:mod:`primal.lifelong`:
+    drawn goals, the next one on each arrival) and the expert plans to the
+    goals the agents hold at its end (made distinct, as a complete planner
+    needs).  ``expert``
     is odrm (ODrM* inflated by ``epsilon``) or lacam (without rotations,
     which the gridworld cannot execute).
     """
     from ..planners import lacam, odrm
 
     inst = dist.sample(rng)
-    starts = inst.starts
-    if prefix_policy is not None and prefix_steps > 0:
+    starts, goals = inst.starts, inst.goals
+    if prefix_policy is not None and prefix_steps > 0 and lifelong:
+        from ..lifelong.policy import PolicyPlanner
+        from ..lifelong.run import distinct_goals, run_lifelong
+        from ..lifelong.tasks import DrawnGoals
+
+        seed = int(rng.integers(1 << 31))
+        life = run_lifelong(
+            inst.grid,
+            inst.starts,
+            DrawnGoals(inst.grid, inst.starts, seed),
+            prefix_steps,
+            lambda first: PolicyPlanner(prefix_policy, inst.grid, first, shield_patience, seed),
+            seed=seed,
+        )
+        starts = [p[-1] for p in life.paths]
+        goals = distinct_goals(inst.grid, starts, life.goals)
+    elif prefix_policy is not None and prefix_steps > 0:
         from ..policy.rollout import run_episode
 
         run = run_episode(
@@ -81,10 +102,10 @@ def expert_demo(
         starts = [p[-1] for p in run.paths]
     if expert == "lacam":
         result = lacam.plan(
-            inst.grid, starts, inst.goals, time_limit=time_limit, seed=int(rng.integers(1 << 31)), rotations=False
+            inst.grid, starts, goals, time_limit=time_limit, seed=int(rng.integers(1 << 31)), rotations=False
         )
     else:
-        result = odrm.plan(inst.grid, starts, inst.goals, epsilon=epsilon, time_limit=time_limit)
+        result = odrm.plan(inst.grid, starts, goals, epsilon=epsilon, time_limit=time_limit)
     if not result.solved:
         return None
     paths = np.array(pad_paths(result.paths), dtype=np.int64).transpose(1, 0, 2)
@@ -158,7 +179,7 @@ def _worker(
 
     torch.set_num_threads(1)
     rng = np.random.default_rng(seed)
-    policy_path, dagger_probability, dagger_max_prefix, expert, shield_patience = dagger
+    policy_path, dagger_probability, dagger_max_prefix, expert, shield_patience, lifelong_share = dagger
     loaded: tuple = ()
     pending: list[Demo] = []
     shard_index = 0
@@ -168,7 +189,10 @@ def _worker(
             loaded = _latest_policy(policy_path, loaded)
             if loaded:
                 prefix_policy, prefix = loaded[1], int(rng.integers(1, dagger_max_prefix + 1))
-        demo = expert_demo(rng, dist, epsilon, time_limit, max_steps, prefix_policy, prefix, expert, shield_patience)
+        lifelong = prefix > 0 and rng.random() < lifelong_share
+        demo = expert_demo(
+            rng, dist, epsilon, time_limit, max_steps, prefix_policy, prefix, expert, shield_patience, lifelong
+        )
         if demo is None:
             continue
         queue.put((demo.grid, demo.paths))
@@ -192,7 +216,7 @@ class DemoStream:
         max_steps: int,
         out_dir: str | None = None,
         shard_size: int = 200,
-        dagger: tuple = (None, 0.0, 0, "odrm", None),
+        dagger: tuple = (None, 0.0, 0, "odrm", None, 0.0),
     ):
         ctx = mp.get_context("spawn")
         self.queue = ctx.Queue(maxsize=256)

@@ -571,6 +571,7 @@ class Trainer:
                     cfg.dagger_max_prefix,
                     cfg.expert,
                     cfg.dagger_shield_patience,
+                    cfg.dagger_lifelong,
                 ),
             )
         bar = tqdm(
