@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/RemoveRobot.srv"
   "srv/SetGoal.srv"
   "srv/LoadMap.srv"
+  "srv/AppendGoals.srv"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -24,9 +24,10 @@ from .errors import InputError
 from .grid import DELTAS, NUM_ACTIONS, STAY, Cell
 
 # The version of the event records.  Each run's ``start`` event carries it; logs written before it was
-# recorded have none and read as version 1 (the same records).
-SCHEMA = 1
-KNOWN_SCHEMAS = (1,)
+# recorded have none and read as version 1 (the same records).  Version 2 adds lifelong runs: ``lifelong``
+# in ``start``, ``arrivals`` in each ``step``, ``append_goals`` events; its one-shot logs read as version 1's.
+SCHEMA = 2
+KNOWN_SCHEMAS = (1, 2)
 
 
 def check_schema(start: Mapping, where: str) -> int:
@@ -143,6 +144,7 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
     run_rejected = 0  # rejected moves of the last run (what its summary counts)
     adds: list[tuple[str, dict]] = []  # add_robot events after a start: runtime adds, or a restarted sim's
     stranded: set[str] = set()  # robots the last map event left on a cell off the map or blocked
+    lifelong = False  # the last run's start event says lifelong: each step's arrivals hand out next goals
 
     def add(where, e):
         rid = e["robot_id"]
@@ -195,6 +197,7 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
                     started, run_rejected = False, 0
                     commit_adds()
                 started = True
+                lifelong = "lifelong" in e
                 step = int(e["step"])  # 0, or where a resumed sim carries on
                 if grid is None and "map" in e:
                     grid = grid_from_rows(e["map"].get("rows"), f"{where}: map")
@@ -269,6 +272,8 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
                 stranded = {rid for rid in stranded if after.get(rid) == before.get(rid)}
                 report.violations += [f"{where}: step {step}: {v}" for v in bad_step]
                 robots.update(after)
+                if lifelong:
+                    _check_arrivals(where, step, e["arrivals"], robots, goals, counts, bad)
                 solved = bool(robots) and all(robots[r] == goals[r] for r in robots)
                 if e["solved"] != solved:
                     bad(f"{where}: step {step} says solved={e['solved']}, the cells say {solved}")
@@ -280,12 +285,30 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
     # Fleet changes after the last step (a goal set, a robot removed) count too.
     solved = bool(robots) and all(robots[r] == goals[r] for r in robots)
     if summary_path is not None:
-        totals = {k: sum(c[k] for c in counts.values()) for k in ("moves", "failed_moves", "missing_moves")}
-        _check_summary(os.fspath(summary_path), report, step, robots, goals, totals, solved, run_rejected)
+        keys = ("moves", "failed_moves", "missing_moves") + (("goals_reached",) if lifelong else ())
+        totals = {k: sum(c[k] for c in counts.values()) for k in keys}
+        reached = {rid: counts[rid]["goals_reached"] for rid in robots} if lifelong else None
+        _check_summary(os.fspath(summary_path), report, step, robots, goals, totals, solved, run_rejected, reached)
     return report
 
 
-def _check_summary(path, report, step, robots, goals, totals, solved, rejected) -> None:
+def _check_arrivals(where, step, arrivals, robots, goals, counts, bad) -> None:
+    """The lifelong rule on one step's record: exactly the robots on their goals arrived, each then heads for
+    its next goal."""
+    arrived = {a["robot_id"]: a for a in arrivals}
+    on_goal = {rid for rid, cell in robots.items() if cell == goals[rid]}
+    if set(arrived) != on_goal:
+        bad(f"{where}: step {step} records arrivals of {sorted(arrived)}, the robots on their goals are {sorted(on_goal)}")
+    for rid, a in arrived.items():
+        if rid not in goals:
+            continue
+        if _cell(a["goal"]) != goals[rid]:
+            bad(f"{where}: {rid} arrived at {_cell(a['goal'])}, its goal was {goals[rid]}")
+        goals[rid] = _cell(a["next_goal"])
+        counts.setdefault(rid, Counter())["goals_reached"] += 1
+
+
+def _check_summary(path, report, step, robots, goals, totals, solved, rejected, reached=None) -> None:
     try:
         summary = json.loads(open(path, encoding="utf-8").read())
     except FileNotFoundError:
@@ -296,6 +319,12 @@ def _check_summary(path, report, step, robots, goals, totals, solved, rejected) 
     for key, value in want.items():
         if summary.get(key) != value:
             report.violations.append(f"{path}: {key} is {summary.get(key)!r}, the log says {value!r}")
+    if reached is not None:
+        summarised = {r["robot_id"]: r.get("goals_reached") for r in summary.get("robots", [])}
+        if summarised != reached:
+            report.violations.append(f"{path}: goals reached per robot {summarised}, the log says {reached}")
+        if summary.get("throughput") != (totals["goals_reached"] / step if step else 0.0):
+            report.violations.append(f"{path}: throughput {summary.get('throughput')!r} disagrees with the log")
     final = {r["robot_id"]: (_cell(r["cell"]), _cell(r["goal"])) for r in summary.get("robots", [])}
     logged = {rid: (robots[rid], goals[rid]) for rid in robots}
     if final != logged:

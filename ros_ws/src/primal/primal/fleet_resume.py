@@ -51,6 +51,9 @@ def fleet_at_end(path) -> tuple[int, list[RobotSpec]]:
                 for rec in e["robots"]:
                     r = robots[rec["robot_id"]]
                     robots[r.robot_id] = RobotSpec(r.robot_id, parse_cell(rec["to"], where), r.goal, r.kind)
+                for a in e.get("arrivals", ()):  # a lifelong run's robots head for their next goals
+                    r = robots[a["robot_id"]]
+                    robots[r.robot_id] = RobotSpec(r.robot_id, r.cell, parse_cell(a["next_goal"], where), r.kind)
         except json.JSONDecodeError as err:
             if lineno == len(lines):
                 break  # a line cut short when the sim died: the steps before it stand

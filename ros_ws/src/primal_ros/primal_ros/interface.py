@@ -34,6 +34,7 @@ ADD_ROBOT_SERVICE = "fleet/add_robot"
 REMOVE_ROBOT_SERVICE = "fleet/remove_robot"
 SET_GOAL_SERVICE = "fleet/set_goal"
 LOAD_MAP_SERVICE = "fleet/load_map"
+APPEND_GOALS_SERVICE = "fleet/append_goals"
 FRAME_ID = "map"
 
 MAP_QOS = QoSProfile(

@@ -134,6 +134,7 @@ class Robot:
     decided_steps: int = 0  # steps it was expected to move for
     policy_steps: int = 0  # of those, steps its move came from another source than the rescue
     at_arrival: tuple[int, int] | None = None  # (policy_steps, decided_steps) when it reached its goal
+    goals_reached: int = 0  # lifelong mode: goals counted by the lifelong rule
 
     def update_status(self) -> None:
         if self.held is not None:

@@ -11,6 +11,7 @@ from ..errors import InputError
 from ..eventlog import SCHEMA, grid_rows
 from ..grid import ACTION_NAMES, DELTAS, NUM_ACTIONS, STAY, Cell
 from ..instances import connected_components
+from ..lifelong.tasks import GoalSource
 from ..shield import StepShield
 from ..world import GridWorld
 from .records import (
@@ -41,6 +42,12 @@ class FleetSim:
     physical robots (they only ever make the move they asked for, and only
     into a cell free once the others have moved) are fixed obstacles to it;
     robots under rescue make their planned moves.
+
+    Lifelong mode (:meth:`set_lifelong`) applies POGEMA's rule, as
+    :func:`primal.lifelong.run.run_lifelong` does: a robot on its goal after
+    step t (t >= 1) has reached it, and its next goal applies from step t on,
+    so the state of step t already carries it.  The run lasts a fixed number
+    of steps (:meth:`lifelong_done`); robots may share goals.
     """
 
     def __init__(self, grid: np.ndarray, seed: int | None = None, step_resolution: str = "random_order"):
@@ -68,6 +75,9 @@ class FleetSim:
         self.rescue_timeouts = 0  # hand-backs of a silent rescue planner's robots (hand_back_rescue)
         self._regions: np.ndarray | None = None  # connected free regions, computed on the first goal check
         self._map_lost: set[str] = set()  # robots held LOST because a new map strands them (see set_map)
+        self.lifelong: GoalSource | None = None  # where arrivals' next goals come from (see set_lifelong)
+        self.lifelong_steps = 0
+        self._agent: dict[str, int] = {}  # robot id -> its agent index in self.lifelong
 
     # --- robots ------------------------------------------------------------------
     @property
@@ -85,16 +95,21 @@ class FleetSim:
 
     def _check_goal(self, robot_id: str, goal, cell: Cell) -> Cell:
         goal = self._check_cell(goal, robot_id, "goal")
+        self._check_reachable(robot_id, goal, cell)
+        # A lifelong errand is a place, not a robot's parking cell: several robots may be sent there.
+        if self.lifelong is None:
+            for other in self.robots.values():
+                if other.robot_id != robot_id and other.goal == goal:
+                    raise InputError(robot_id, f"goal {goal} is already robot {other.robot_id}'s goal")
+        return goal
+
+    def _check_reachable(self, robot_id: str, goal: Cell, cell: Cell) -> None:
         if self._off_map(cell):
             raise InputError(robot_id, f"its cell {cell} is not a free cell of the map (it is lost there)")
         if self._regions is None:
             self._regions = connected_components(self.grid)
         if self._regions[goal[1], goal[0]] != self._regions[cell[1], cell[0]]:
             raise InputError(robot_id, f"goal {goal} is unreachable from cell {cell} (another region of the map)")
-        for other in self.robots.values():
-            if other.robot_id != robot_id and other.goal == goal:
-                raise InputError(robot_id, f"goal {goal} is already robot {other.robot_id}'s goal")
-        return goal
 
     def _robot(self, robot_id) -> Robot:
         robot = self.robots.get(robot_id) if isinstance(robot_id, str) else None
@@ -113,6 +128,11 @@ class FleetSim:
             if other.cell == cell:
                 raise InputError(robot_id, f"cell {cell} is occupied by robot {other.robot_id}")
         goal = self._check_goal(robot_id, goal, cell)
+        if self.lifelong is not None:
+            try:
+                self._agent[robot_id] = self.lifelong.add_agent(goal, cell)
+            except InputError as e:
+                raise InputError(robot_id, e.what) from None
         self.world.add_agent(cell, goal)
         self._ids.append(robot_id)
         self._expected_count = None
@@ -148,6 +168,7 @@ class FleetSim:
         del self.robots[robot_id]
         self._moves.pop(robot_id, None)
         self._map_lost.discard(robot_id)
+        self._agent.pop(robot_id, None)
         self.rescued = self.rescued - {robot_id}
         if self._next_rescue is not None:
             self._next_rescue = self._next_rescue - {robot_id}
@@ -160,16 +181,78 @@ class FleetSim:
     def set_goal(self, robot_id: str, goal) -> Robot:
         robot = self._robot(robot_id)
         goal = self._check_goal(robot_id, goal, robot.cell)
-        robot.goal = goal
-        self.world.goals[self._ids.index(robot_id)] = goal
-        robot.reached_goal_step = self.step if robot.cell == goal else None
-        robot.steps_on_goal = 0
-        robot.update_status()
+        self._assign_goal(robot, goal)
         self._events.append({"event": "set_goal", "step": self.step, "robot_id": robot_id, "goal": cell_dict(goal)})
         if robot_id in self._map_lost:  # lost for its goal alone (a cell off the map refuses any goal)
             self._map_lost.discard(robot_id)
             self.release(robot_id)
         return robot
+
+    def _assign_goal(self, robot: Robot, goal: Cell) -> None:
+        robot.goal = goal
+        self.world.goals[self._ids.index(robot.robot_id)] = goal
+        robot.reached_goal_step = self.step if robot.cell == goal else None
+        robot.steps_on_goal = 0
+        robot.update_status()
+
+    # --- lifelong mode ------------------------------------------------------------------
+    def set_lifelong(self, goals: GoalSource, steps: int) -> None:
+        """Lifelong mode for ``steps`` steps, before :meth:`start`: the robots, in the order they joined, are
+        agents 0.. of ``goals`` and take its first goals; every arrival takes its next one."""
+        if self.started:
+            raise RuntimeError("lifelong mode is set before the fleet starts")
+        if steps < 1:
+            raise ValueError(f"lifelong steps must be at least 1, got {steps}")
+        first = goals.first_goals()
+        if len(first) != len(self._ids):
+            raise ValueError(f"{len(first)} agents' goals for {len(self._ids)} robots")
+        self.lifelong, self.lifelong_steps = goals, int(steps)
+        for i, (rid, goal) in enumerate(zip(self._ids, first)):
+            self.set_goal(rid, goal)
+            self._agent[rid] = i
+
+    def lifelong_done(self) -> bool:
+        """A lifelong run has made its steps (a one-shot run is never done this way)."""
+        return self.lifelong is not None and self.step >= self.lifelong_steps
+
+    def goal_queue(self, robot_id: str) -> list[Cell]:
+        """The goals still to come after the robot's current one (known ones: drawn goals are drawn on arrival)."""
+        self._robot(robot_id)
+        return self.lifelong.queue(self._agent[robot_id]) if self.lifelong is not None else []
+
+    def append_goals(self, robot_id: str, goals) -> list[Cell]:
+        """Append ``goals`` to a lifelong robot's queue; InputError naming the robot and the goal, and nothing
+        changed, if one is bad.  Returns the goals appended."""
+        robot = self._robot(robot_id)
+        if self.lifelong is None:
+            raise InputError(robot_id, "the fleet is not in lifelong mode (tasks_path or lifelong): no goal queue")
+        if not isinstance(goals, (list, tuple)) or not goals:
+            raise InputError(robot_id, f"expected a non-empty list of goals, got {goals!r}")
+        # Reachable from where the robot is now: it stays in its region, the map permitting.
+        cells = []
+        for goal in goals:
+            cell = self._check_cell(goal, robot_id, "goal")
+            self._check_reachable(robot_id, cell, robot.cell)
+            cells.append(cell)
+        self.lifelong.append(self._agent[robot_id], cells)
+        self._events.append(
+            {"event": "append_goals", "step": self.step, "robot_id": robot_id, "goals": [cell_dict(c) for c in cells]}
+        )
+        return cells
+
+    def _arrive(self) -> list[dict]:
+        """The lifelong rule after a step: every robot on its goal has reached it and takes its next goal."""
+        assert self.lifelong is not None
+        arrivals = []
+        for rid in self._ids:
+            robot = self.robots[rid]
+            if robot.cell != robot.goal:
+                continue
+            robot.goals_reached += 1
+            reached = robot.goal
+            self._assign_goal(robot, self.lifelong.next_goal(self._agent[rid], robot.cell))
+            arrivals.append({"robot_id": rid, "goal": cell_dict(reached), "next_goal": cell_dict(robot.goal)})
+        return arrivals
 
     # --- stepping --------------------------------------------------------------------
     def start(self) -> None:
@@ -189,6 +272,8 @@ class FleetSim:
                 "map": {"width": w, "height": h, "rows": grid_rows(self.grid)},
             }
         )
+        if self.lifelong is not None:
+            self._events[-1]["lifelong"] = {"steps": self.lifelong_steps}
 
     def expected(self) -> list[str]:
         """Robots that were in the last state sent out, i.e. that should send a move for ``step + 1``."""
@@ -375,6 +460,7 @@ class FleetSim:
                 }
             )
         self._check_safety(before)
+        arrivals = self._arrive() if self.lifelong is not None else None
         if self._next_rescue is not None:
             for rid in self.rescued - self._next_rescue:
                 self.robots[rid].planner = "none"  # until its planner's next move
@@ -393,6 +479,8 @@ class FleetSim:
         }
         if self.step_resolution == "shield":
             event["resolution"] = "shield" if shielded is not None else "random_order"
+        if arrivals is not None:
+            event["arrivals"] = arrivals
         self._events.append(event)
         self._last_step = {
             rid: ExecutedMove(before[i], self.robots[rid].last_action) for i, rid in enumerate(self._ids)
@@ -626,6 +714,8 @@ class FleetSim:
                 missing_moves=r.missing_moves,
                 planner=r.planner,
             )
+            if self.lifelong is not None:
+                rec["goals_reached"] = r.goals_reached
             robots.append(rec)
         costs = [r["reached_goal_step"] for r in robots]
         solved = self.solved()
@@ -647,5 +737,12 @@ class FleetSim:
             "policy_step_share": self.policy_step_share(),
             "robots": robots,
         }
+        if self.lifelong is not None:
+            reached = sum(r["goals_reached"] for r in robots)
+            out.update(
+                goals_reached=reached,
+                throughput=reached / self.step if self.step else 0.0,
+                lifelong_steps=self.lifelong_steps,
+            )
         out.update(extra)
         return out

@@ -133,6 +133,16 @@ class GoalSequences:
         """The goals still to come after the current one."""
         return self.sequences[agent][self._index[agent] + 1 :]
 
+    def append(self, agent: int, goals: list[Cell]) -> None:
+        """More goals at the end of ``agent``'s sequence (an exhausted one goes on with them)."""
+        self.sequences[agent].extend(goals)
+
+    def add_agent(self, goal: Cell, here: Cell) -> int:
+        """An agent joining with ``goal``: its sequence is that goal until goals are appended.  Its index."""
+        self.sequences.append([goal])
+        self._index.append(0)
+        return len(self.sequences) - 1
+
 
 class DrawnGoals:
     """Goals drawn one at a time, each agent from its own generator (``seed``, agent index), uniformly over the
@@ -147,11 +157,16 @@ class DrawnGoals:
             if label >= 0:
                 regions.setdefault(label, []).append(v)
         self._regions = {label: np.array(cells, dtype=np.int64) for label, cells in regions.items()}
-        self._rngs = [np.random.default_rng([int(seed), i]) for i in range(len(starts))]
+        self._seed = int(seed)
+        self._rngs = [np.random.default_rng([self._seed, i]) for i in range(len(starts))]
+        self._queued: list[list[Cell]] = [[] for _ in starts]  # appended goals, handed out before the next draw
         for i, s in enumerate(starts):
-            if len(self._region_of(s)) < 2:
-                raise InputError(f"agent {i}", f"start {s} is a cell with no free neighbour: no goal to draw")
+            self._check_drawable(i, s)
         self._first = [self.next_goal(i, s) for i, s in enumerate(starts)]
+
+    def _check_drawable(self, agent: int, start: Cell) -> None:
+        if len(self._region_of(start)) < 2:
+            raise InputError(f"agent {agent}", f"start {start} is a cell with no free neighbour: no goal to draw")
 
     def _region_of(self, cell: Cell) -> np.ndarray:
         return self._regions[self._component[cell[1] * self._width + cell[0]]]
@@ -160,6 +175,8 @@ class DrawnGoals:
         return list(self._first)
 
     def next_goal(self, agent: int, here: Cell) -> Cell:
+        if self._queued[agent]:
+            return self._queued[agent].pop(0)
         cells = self._region_of(here)
         v_here = here[1] * self._width + here[0]
         rng = self._rngs[agent]
@@ -169,7 +186,20 @@ class DrawnGoals:
                 return (v % self._width, v // self._width)
 
     def queue(self, agent: int) -> list[Cell]:
-        return []  # drawn on arrival: nothing is known ahead
+        return list(self._queued[agent])  # the rest is drawn on arrival: nothing is known ahead
+
+    def append(self, agent: int, goals: list[Cell]) -> None:
+        """Goals ``agent`` is handed, in order, before drawing resumes."""
+        self._queued[agent].extend(goals)
+
+    def add_agent(self, goal: Cell, here: Cell) -> int:
+        """An agent joining on ``here`` with ``goal``; its next goals are drawn from a generator of its own.
+        Its index."""
+        agent = len(self._rngs)
+        self._check_drawable(agent, here)
+        self._rngs.append(np.random.default_rng([self._seed, agent]))
+        self._queued.append([])
+        return agent
 
 
 GoalSource = GoalSequences | DrawnGoals
