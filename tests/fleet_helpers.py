@@ -65,9 +65,10 @@ def core_scene(
     return [e for e in sim.pop_events() if e["event"] == "step"], summary
 
 
-def run_bringup(ros_processes, out: Path, args: list, timeout: float, name: str = "fleet_bringup"):
+def run_bringup(ros_processes, out: Path, args: list, timeout: float, name: str = "fleet_bringup", while_running=None):
     """``fleet_bringup ARGS --summary OUT/summary.json --event-log OUT/events.jsonl`` to its end: it must exit 0,
     and every recorded step replay clean against the safety invariant, agreeing with the summary.
+    ``while_running(process)`` is called once it started (to talk to the scene).
     Returns (process, summary, step events)."""
     import json
 
@@ -86,6 +87,8 @@ def run_bringup(ros_processes, out: Path, args: list, timeout: float, name: str 
         ],
         name=name,
     )
+    if while_running is not None:
+        while_running(proc)
     wait_until(lambda: proc.returncode is not None, f"{name} to finish", timeout=timeout)
     assert proc.returncode == 0, proc.describe()
     summary = json.loads((out / "summary.json").read_text())

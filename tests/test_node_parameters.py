@@ -94,6 +94,7 @@ def test_bringup_and_the_launch_file_take_the_nodes_defaults():
     assert args.step_period == SIM_NODE["step_period_s"].default
     assert args.rescue_timeout == SIM_NODE["rescue_timeout_s"].default
     assert args.stall_steps == RESCUE_PLANNER["stall_steps"].default
+    assert args.steps == SIM_NODE["lifelong_steps"].default and args.lifelong == SIM_NODE["lifelong"].default
     # The bring-up's own wait: it starts every planner process at once (the sim's default is for a sim alone).
     assert args.wait_for_planners == WAIT_FOR_PLANNERS_S
 
@@ -104,5 +105,5 @@ def test_bringup_and_the_launch_file_take_the_nodes_defaults():
     tree = ast.parse((SRC / "primal_bringup" / "launch" / "fleet.launch.py").read_text())
     (arguments,) = [n.value for n in tree.body if isinstance(n, ast.Assign) and n.targets[0].id == "ARGUMENTS"]
     defaults = {k.value: v.elts[0] for k, v in zip(arguments.keys, arguments.values)}
-    for name in ("max_steps", "step_timeout", "stall_steps", "rescue_timeout"):
+    for name in ("max_steps", "step_timeout", "stall_steps", "rescue_timeout", "lifelong", "lifelong_steps"):
         assert ast.unparse(defaults[name]).startswith("str("), f"fleet.launch.py: {name} has a literal default"

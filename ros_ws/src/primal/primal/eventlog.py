@@ -298,7 +298,7 @@ def _check_arrivals(where, step, arrivals, robots, goals, counts, bad) -> None:
     arrived = {a["robot_id"]: a for a in arrivals}
     on_goal = {rid for rid, cell in robots.items() if cell == goals[rid]}
     if set(arrived) != on_goal:
-        bad(f"{where}: step {step} records arrivals of {sorted(arrived)}, the robots on their goals are {sorted(on_goal)}")
+        bad(f"{where}: step {step} records arrivals of {sorted(arrived)}, on their goals are {sorted(on_goal)}")
     for rid, a in arrived.items():
         if rid not in goals:
             continue

@@ -2,6 +2,7 @@
 
     ros2 launch primal_bringup fleet.launch.py map:=maps/random-20-30.map scen:=maps/random-20-30.scen agents:=8
     ros2 launch primal_bringup fleet.launch.py map:=... scen:=... fleet_planner:=true summary:=/tmp/summary.json
+    ros2 launch primal_bringup fleet.launch.py map:=... tasks:=tasks.json lifelong_steps:=128
 
 sim_node, and one planner_node per robot (or one fleet_planner_node with
 ``fleet_planner:=true``), with the parameters fleet_bringup gives them
@@ -30,6 +31,9 @@ from primal_ros.parameters import RESCUE_PLANNER, SIM_NODE
 ARGUMENTS = {
     "map": ("", "MovingAI .map or Nav2 map .yaml"),
     "scen": ("", "MovingAI .scen with the robots' starts and goals"),
+    "tasks": ("", "lifelong scene: a task file's robots and goal sequences (in place of scen)"),
+    "lifelong": (str(SIM_NODE["lifelong"].default).lower(), SIM_NODE["lifelong"].description),
+    "lifelong_steps": (str(SIM_NODE["lifelong_steps"].default), SIM_NODE["lifelong_steps"].description),
     "agents": ("0", "the scenario's first N agents (0: all)"),
     "max_steps": (str(SIM_NODE["max_steps"].default), SIM_NODE["max_steps"].description),
     "seed": ("0", "seed of the sim's move order and of sampled decisions"),
@@ -74,6 +78,9 @@ def _nodes(context):
         rescue=arg["rescue"].lower() in ("true", "1"),
         stall_steps=int(arg["stall_steps"]),
         rescue_timeout_s=float(arg["rescue_timeout"]),
+        tasks_path=arg["tasks"],
+        lifelong=arg["lifelong"].lower() in ("true", "1"),
+        lifelong_steps=int(arg["lifelong_steps"]),
     )
     sim = Node(
         package=node_executable("sim_node")[0],

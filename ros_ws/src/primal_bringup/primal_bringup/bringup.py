@@ -9,12 +9,15 @@ should it die, the scene goes on: the sim hands its robots back after
 ``emulated_agv`` (the stand-in robot) and an ``agv_bridge``.  ``--join``
 adds robots through ``fleet/add_robot`` at a given step, each with its own
 planner.  ``--rrd`` runs ``fleet_viz`` headless into a recording, stopped
-with SIGINT at the end so the file is complete.  Ctrl-C
+with SIGINT at the end so the file is complete.  ``--tasks T.json`` runs a
+lifelong scene of a task file's robots and goal sequences, ``--lifelong``
+one with goals drawn for the scenario's robots; ``--steps T`` is its length.  Ctrl-C
 (SIGINT) or SIGTERM stops every child (SIGINT, then SIGKILL after a grace
 period); children also get SIGTERM should this process die.  Exits 0 once
 the scene ran, solved or not; the summary is the sim's (``--summary``).
 
     fleet_bringup --map maps/random-20-30.map --scen maps/random-20-30.scen --agents 8 --summary out.json
+    fleet_bringup --map maps/random-20-30.map --tasks tasks.json --steps 128 --fleet-planner
 
 The ROS environment (ROS_DOMAIN_ID, discovery range) is the caller's; where
 the caller set no Fast DDS profile, the nodes get ``config/fastdds.xml``
@@ -34,7 +37,8 @@ import tempfile
 import time
 
 from primal.errors import InputError
-from primal.fleet import STEP_RESOLUTIONS, robots_from_scen
+from primal.fleet import STEP_RESOLUTIONS, robots_from_scen, scen_robot_ids
+from primal.lifelong.tasks import read_tasks
 from primal.occupancy import load_map
 from primal_ros.interface import grid_cell
 from primal_ros.parameters import RESCUE_PLANNER, SIM_NODE
@@ -76,6 +80,9 @@ def node_parameters(
     agv_speed: float = AGV_SPEED,
     agv_latency_s: float = AGV_LATENCY_S,
     recorded: bool = False,
+    tasks_path: str = "",
+    lifelong: bool = False,
+    lifelong_steps: int = 0,
 ) -> dict[str, dict]:
     """``{node name: parameters}`` of every node of a scene; the scene is checked first (InputError).
 
@@ -84,10 +91,24 @@ def node_parameters(
     The first ``physical`` robots get ``emulated_agv_<robot_id>`` and
     ``agv_bridge_<robot_id>`` nodes (executables: :func:`node_executable`).
     With ``recorded`` the sim's step 1 waits for ``fleet_viz`` too (the recording starts at state 0).
+    A lifelong scene takes its robots from ``tasks_path`` (in place of ``scen_path``), or, with
+    ``lifelong``, draws goals for the scenario's; ``lifelong_steps`` 0: the sim's default length.
     """
     grid_map = load_map(map_path)
-    specs = robots_from_scen(scen_path, grid_map.grid, agents or None)
-    ids = [s.robot_id for s in specs]
+    if tasks_path:
+        if scen_path or lifelong:
+            raise InputError("--tasks", "the task file gives the robots and goals: not with --scen or --lifelong")
+        starts = read_tasks(tasks_path, grid_map.grid).starts
+        robots = list(zip(scen_robot_ids(len(starts)), starts))
+    elif scen_path:
+        robots = [(s.robot_id, s.cell) for s in robots_from_scen(scen_path, grid_map.grid, agents or None)]
+    else:
+        raise InputError("--scen", "a scene needs the robots of --scen or --tasks")
+    ids = [rid for rid, _ in robots]
+    if lifelong_steps and not (tasks_path or lifelong):
+        raise InputError("--steps", "is the length of a lifelong scene: needs --tasks or --lifelong")
+    if physical and (tasks_path or lifelong):
+        raise InputError("--physical", "physical robots are not supported in a lifelong scene")
     if not 0 <= physical <= len(ids):
         raise InputError("--physical", f"{physical} physical robots asked for, the scene has {len(ids)}")
     if step_resolution not in STEP_RESOLUTIONS:
@@ -101,8 +122,11 @@ def node_parameters(
     nodes = {
         "sim_node": {
             "map_path": os.path.abspath(map_path),
-            "scen_path": os.path.abspath(scen_path),
-            "agents": len(ids),
+            **(
+                {"tasks_path": os.path.abspath(tasks_path)}
+                if tasks_path
+                else {"scen_path": os.path.abspath(scen_path), "agents": len(ids)}
+            ),
             "seed": seed,
             "step_resolution": step_resolution,
             "max_steps": max_steps,
@@ -114,20 +138,24 @@ def node_parameters(
             "rescue_timeout_s": float(rescue_timeout_s),
         }
     }
+    if lifelong:
+        nodes["sim_node"].update(lifelong=True, lifelong_seed=seed)
+    if tasks_path or lifelong:
+        nodes["sim_node"]["lifelong_steps"] = lifelong_steps
     if physical:
         nodes["sim_node"]["physical_robots"] = ",".join(ids[:physical])
     if recorded:
         nodes["sim_node"]["wait_for_subscribers"] = "fleet_viz"
-    for i, s in enumerate(specs[:physical]):
-        nodes[f"emulated_agv_{s.robot_id}"] = {
-            "robot_id": s.robot_id,
-            "start_x": (s.cell[0] + 0.5) * grid_map.resolution,
-            "start_y": (s.cell[1] + 0.5) * grid_map.resolution,
+    for i, (rid, cell) in enumerate(robots[:physical]):
+        nodes[f"emulated_agv_{rid}"] = {
+            "robot_id": rid,
+            "start_x": (cell[0] + 0.5) * grid_map.resolution,
+            "start_y": (cell[1] + 0.5) * grid_map.resolution,
             "max_speed": float(agv_speed),
             "latency_s": float(agv_latency_s),
             "seed": seed + i,
         }
-        nodes[f"agv_bridge_{s.robot_id}"] = {"robot_id": s.robot_id}
+        nodes[f"agv_bridge_{rid}"] = {"robot_id": rid}
     if fleet_planner:
         nodes["fleet_planner_node"] = {"robot_ids": ids, **policy}
     else:
@@ -155,6 +183,11 @@ def node_executable(node_name: str) -> tuple[str, str]:
     return ("primal_planner", "planner_node")
 
 
+def is_planner(node_name: str) -> bool:
+    """Whether a node of :func:`node_parameters` is one robot's planner_node."""
+    return node_executable(node_name) == ("primal_planner", "planner_node")
+
+
 def parse_join(text: str) -> tuple[int, str, tuple[int, int], tuple[int, int]]:
     """``ID:X,Y:GX,GY@STEP`` -> (step, id, cell, goal)."""
     try:
@@ -170,7 +203,16 @@ def parse_join(text: str) -> tuple[int, str, tuple[int, int], tuple[int, int]]:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fleet_bringup", description="Run a PRIMAL fleet scene: sim node and planners.")
     p.add_argument("--map", required=True, help="MovingAI .map or Nav2 map .yaml")
-    p.add_argument("--scen", required=True, help="MovingAI .scen with the robots' starts and goals")
+    p.add_argument("--scen", default="", help="MovingAI .scen with the robots' starts and goals")
+    p.add_argument(
+        "--tasks",
+        default="",
+        metavar="T.json",
+        help="lifelong scene: the task file's robots and goal sequences (in place of --scen)",
+    )
+    p.add_argument("--lifelong", action="store_true", help="lifelong scene: goals drawn for the --scen robots (--seed)")
+    steps = SIM_NODE["lifelong_steps"]
+    p.add_argument("--steps", type=int, default=steps.default, metavar="T", help=steps.description)
     p.add_argument("--agents", type=int, default=0, metavar="N", help="the scenario's first N agents (default: all)")
     p.add_argument(
         "--physical",
@@ -317,7 +359,7 @@ def main(argv=None) -> int:
     if args.stall_steps < 1:
         say("error: --stall-steps must be >= 1")
         return 2
-    for name in ("agents", "max_steps", "physical"):
+    for name in ("agents", "max_steps", "physical", "steps"):
         if getattr(args, name) < 0:
             say(f"error: --{name.replace('_', '-')} must be >= 0")
             return 2
@@ -346,6 +388,9 @@ def main(argv=None) -> int:
                 physical=args.physical,
                 agv_speed=args.agv_speed,
                 recorded=bool(args.rrd),
+                tasks_path=args.tasks,
+                lifelong=args.lifelong,
+                lifelong_steps=args.steps,
             )
             joins = sorted(parse_join(j) for j in args.join)
             exes = {name: _executable(*node_executable(name)) for name in nodes}
@@ -380,9 +425,10 @@ def main(argv=None) -> int:
         procs.update(planners)
         procs["sim_node"] = sim = start(exes["sim_node"], "sim_node")
         agv_nodes = 2 * args.physical
+        robots = len(nodes["fleet_planner_node"]["robot_ids"]) if args.fleet_planner else sum(map(is_planner, nodes))
         say(
             f"started sim_node and {len(planners) - args.rescue - agv_nodes} planner process(es) "
-            f"for {nodes['sim_node']['agents']} robots"
+            f"for {robots} robots"
             + (" and the rescue planner" if args.rescue else "")
             + (f"; {args.physical} of them physical (emulated_agv + agv_bridge)" if args.physical else "")
         )
@@ -426,11 +472,14 @@ def main(argv=None) -> int:
         except (OSError, json.JSONDecodeError) as e:
             say(f"error: no summary from sim_node ({e})")
             return 1
-        say(
-            f"{'solved' if summary['solved'] else 'not solved'} after {summary['steps']} steps: "
+        outcome = (
+            f"lifelong run of {summary['steps']} steps: {summary['goals_reached']} goals reached, "
+            f"throughput {summary['throughput']:.3f}"
+            if "throughput" in summary
+            else f"{'solved' if summary['solved'] else 'not solved'} after {summary['steps']} steps: "
             f"{summary['on_goal']}/{summary['num_robots']} robots on goal"
-            + (f"; summary {summary_path}" if args.summary else "")
         )
+        say(outcome + (f"; summary {summary_path}" if args.summary else ""))
         if args.rrd:
             say(f"Rerun recording {os.path.abspath(args.rrd)} (replay: rerun {args.rrd})")
         return 0

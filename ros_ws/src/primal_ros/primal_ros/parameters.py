@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from primal.errors import InputError
 from primal.fleet_rescue import DEFAULT_CAP_MARGIN, DEFAULT_RESCUE_TIMEOUT_S, DEFAULT_STALL_STEPS, DEFAULT_TIME_LIMIT_S
+from primal.lifelong.tasks import DEFAULT_DRAWN_STEPS
 from primal.rerun_sink import DEFAULT_PORT
 
 # rclpy has no open-ended range: these stand for "no upper bound" (and keep inf out).
@@ -124,8 +125,20 @@ SIM_NODE = {
         "comma-separated node names (e.g. fleet_viz) that step 1 waits for on "
         "fleet/state, as long as wait_for_planners_s allows, so that a recording starts at state 0",
     ),
-    "max_steps": Param(256, "end the episode after this many steps", low=0),
-    "stop_when_solved": Param(True, "end the episode when every robot is on its goal"),
+    "max_steps": Param(256, "end the episode after this many steps (a lifelong run lasts lifelong_steps)", low=0),
+    "stop_when_solved": Param(True, "end the episode when every robot is on its goal (not in a lifelong run)"),
+    "tasks_path": Param(
+        "",
+        "lifelong task file (JSON: each agent's start and goal sequence, MovingAI cells) to spawn robots "
+        "<robot_id_prefix><index> from, in place of scen_path/fleet_path; empty: no task file",
+    ),
+    "lifelong": Param(False, "lifelong run with drawn goals for the robots of scen_path/fleet_path"),
+    "lifelong_seed": Param(0, "seed of the drawn goals (lifelong)"),
+    "lifelong_steps": Param(
+        0,
+        f"steps a lifelong run lasts; 0: the task file's max_steps, or {DEFAULT_DRAWN_STEPS} with drawn goals",
+        low=0,
+    ),
     "exit_when_done": Param(True, "exit the process once the episode ended"),
     "summary_path": Param("", "episode summary JSON written at the end"),
     "event_log_path": Param("", "JSONL log of every step and fleet change"),

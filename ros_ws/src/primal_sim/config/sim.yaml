@@ -15,8 +15,12 @@
     step_period_s: 0.0        # shortest time between two steps
     wait_for_planners_s: 30.0 # longest wait for every robot's first move (state 0 is repeated meanwhile)
     wait_for_subscribers: ""  # comma-separated node names (e.g. fleet_viz) step 1 also waits for on fleet/state, within wait_for_planners_s
-    max_steps: 256            # end the episode after this many steps
-    stop_when_solved: true    # end the episode when every robot is on its goal
+    max_steps: 256            # end the episode after this many steps (a lifelong run lasts lifelong_steps)
+    stop_when_solved: true    # end the episode when every robot is on its goal (not in a lifelong run)
+    tasks_path: ""            # lifelong task file (JSON): robots <robot_id_prefix><index> and their goal sequences, in place of scen_path/fleet_path
+    lifelong: false           # lifelong run with drawn goals for the robots of scen_path/fleet_path
+    lifelong_seed: 0          # seed of the drawn goals
+    lifelong_steps: 0         # steps a lifelong run lasts; 0: the task file's max_steps, or 256 with drawn goals
     exit_when_done: true      # exit once the episode ended
     summary_path: ""          # episode summary JSON
     event_log_path: ""        # JSONL: one line per step and per fleet change

@@ -15,6 +15,12 @@ late miss nothing.  Ends when every robot is on its goal
 (``stop_when_solved``) or after ``max_steps``, writing ``summary_path`` (JSON)
 and ``event_log_path`` (JSONL, one line per step and per fleet change).
 
+A lifelong run (``tasks_path``, a task file's robots and goal sequences; or
+``lifelong``, goals drawn with ``lifelong_seed`` for the robots of scen_path
+or fleet_path) hands every robot that arrives its next goal
+(:meth:`primal.fleet.FleetSim.set_lifelong`) and ends after
+``lifelong_steps``; ``fleet/append_goals`` appends to a robot's goal queue.
+
 Physical robots (kind physical) whose ``agv_bridge`` reports on
 ``<robot_id>/report`` confirm their moves: after resolving a step the sim
 sends each such robot's executed move on ``<robot_id>/command`` and publishes
@@ -49,14 +55,26 @@ from rclpy.task import Future
 
 from primal.errors import InputError
 from primal.files import write_atomic
-from primal.fleet import RESCUE, STEP_RESOLUTIONS, FleetSim, RobotKind, RobotStatus, read_fleet_yaml, robots_from_scen
+from primal.fleet import (
+    RESCUE,
+    STEP_RESOLUTIONS,
+    FleetSim,
+    RobotKind,
+    RobotSpec,
+    RobotStatus,
+    read_fleet_yaml,
+    robots_from_scen,
+    scen_robot_ids,
+)
 from primal.fleet_resume import fleet_at_end, map_at_end
+from primal.lifelong.tasks import DEFAULT_DRAWN_STEPS, DrawnGoals, GoalSequences, read_tasks
 from primal.occupancy import load_map
 from primal.step_clock import StepClock, Tick
 from primal_msgs.msg import FleetRescue, FleetState, GridMove, RobotState
-from primal_msgs.srv import AddRobot, LoadMap, RemoveRobot, SetGoal
+from primal_msgs.srv import AddRobot, AppendGoals, LoadMap, RemoveRobot, SetGoal
 from primal_ros.interface import (
     ADD_ROBOT_SERVICE,
+    APPEND_GOALS_SERVICE,
     FRAME_ID,
     LOAD_MAP_SERVICE,
     MAP_QOS,
@@ -106,6 +124,12 @@ class SimNode(Node):
             specs += [(s, p["scen_path"]) for s in scen]
         if p["fleet_path"]:
             specs += [(s, p["fleet_path"]) for s in read_fleet_yaml(p["fleet_path"])]
+        tasks = read_tasks(p["tasks_path"], grid_map.grid) if p["tasks_path"] else None
+        if tasks is not None:
+            # Spawned on their starts with the start as goal: their first goals, which robots may share in
+            # lifelong mode only, come with set_lifelong.
+            ids = scen_robot_ids(len(tasks.starts), p["robot_id_prefix"])
+            specs = [(RobotSpec(rid, cell, cell), p["tasks_path"]) for rid, cell in zip(ids, tasks.starts)]
         loaded = None  # (source, step, grid) of a map the resumed run had loaded mid-run
         if p["resume_from"]:
             # A restarted sim: the fleet as the last executed step left it, in place of scen/fleet files.
@@ -132,6 +156,15 @@ class SimNode(Node):
             except InputError as e:
                 raise InputError(source, str(e)) from None
             self._subscribe(s.robot_id)
+        if tasks is not None:
+            self.sim.set_lifelong(GoalSequences(tasks.goals), p["lifelong_steps"] or tasks.max_steps)
+        elif p["lifelong"]:
+            starts = [self.sim.robots[rid].cell for rid in self.sim.robot_ids]
+            try:
+                drawn = DrawnGoals(grid_map.grid, starts, p["lifelong_seed"])
+            except InputError as e:
+                raise InputError("lifelong", str(e)) from None
+            self.sim.set_lifelong(drawn, p["lifelong_steps"] or DEFAULT_DRAWN_STEPS)
         resuming_own_log = (
             p["resume_from"]
             and os.path.exists(p["event_log_path"])
@@ -161,11 +194,15 @@ class SimNode(Node):
         self.create_service(RemoveRobot, REMOVE_ROBOT_SERVICE, self.on_remove_robot)
         self.create_service(SetGoal, SET_GOAL_SERVICE, self.on_set_goal)
         self.create_service(LoadMap, LOAD_MAP_SERVICE, self.on_load_map)
+        self.create_service(AppendGoals, APPEND_GOALS_SERVICE, self.on_append_goals)
         self.map_pub.publish(
             grid_to_map_msg(grid_map.grid, grid_map.resolution, grid_map.origin, self.get_clock().now().to_msg())
         )
         h, w = grid_map.grid.shape
         self.get_logger().info(f"map {p['map_path']} ({w}x{h}), {len(specs)} robots, seed {p['seed']}")
+        if self.sim.lifelong is not None:
+            goals = p["tasks_path"] if tasks is not None else f"goals drawn with seed {p['lifelong_seed']}"
+            self.get_logger().info(f"lifelong run of {self.sim.lifelong_steps} steps, {goals}")
 
         self.sim.start()
         if loaded is not None:
@@ -205,6 +242,18 @@ class SimNode(Node):
             raise InputError("map_path", "parameter is required (-p map_path:=<file.map or map.yaml>)")
         if p["agents"] and not p["scen_path"]:
             raise InputError("agents", "needs scen_path")
+        if p["tasks_path"] and p["lifelong"]:
+            raise InputError("lifelong", "drawn goals and tasks_path exclude each other")
+        if p["tasks_path"] and (p["scen_path"] or p["fleet_path"]):
+            raise InputError("tasks_path", "the task file gives the robots: not with scen_path or fleet_path")
+        if p["lifelong"] and not (p["scen_path"] or p["fleet_path"]):
+            raise InputError("lifelong", "needs the robots of scen_path or fleet_path (or tasks_path instead)")
+        if p["tasks_path"] or p["lifelong"]:
+            # Not yet: a resumed run would need its goal sources' state, and an undone physical move would take
+            # back an arrival already counted and its next goal already handed out.
+            for name in ("resume_from", "physical_robots"):
+                if p[name]:
+                    raise InputError(name, "not supported in a lifelong run (tasks_path or lifelong)")
         if p["step_resolution"] not in STEP_RESOLUTIONS:
             raise InputError(
                 "step_resolution", f"must be one of {', '.join(STEP_RESOLUTIONS)}, got {p['step_resolution']!r}"
@@ -429,7 +478,10 @@ class SimNode(Node):
         self._check_done()
 
     def _check_done(self) -> bool:
-        if self.params["stop_when_solved"] and self.sim.solved():
+        if self.sim.lifelong is not None:
+            if self.sim.lifelong_done():
+                self.finish("lifelong_steps")
+        elif self.params["stop_when_solved"] and self.sim.solved():
             self.finish("solved")
         elif self.sim.step >= self.params["max_steps"]:
             self.finish("max_steps")
@@ -488,7 +540,11 @@ class SimNode(Node):
         logger = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(self.get_name())
         logger.info(
             f"episode ended ({reason}) after {summary['steps']} steps: "
-            f"{summary['on_goal']}/{summary['num_robots']} robots on goal"
+            + (
+                f"{summary['goals_reached']} goals reached, throughput {summary['throughput']:.3f}"
+                if self.sim.lifelong is not None
+                else f"{summary['on_goal']}/{summary['num_robots']} robots on goal"
+            )
         )
         if self.params["exit_when_done"]:
             self.finished.set_result(reason)
@@ -542,6 +598,17 @@ class SimNode(Node):
             response,
             lambda: self.sim.set_goal(request.robot_id, cell_of(request.goal)),
             lambda: f"{request.robot_id}'s goal is now {cell_of(request.goal)}",
+        )
+
+    def on_append_goals(self, request: AppendGoals.Request, response: AppendGoals.Response):
+        """More goals for one robot's lifelong queue (all or none: a bad goal refuses the request)."""
+        return self._answer(
+            response,
+            lambda: self.sim.append_goals(request.robot_id, [cell_of(g) for g in request.goals]),
+            lambda: (
+                f"{request.robot_id}: {len(request.goals)} goals appended; "
+                f"goal {self.sim.robots[request.robot_id].goal}, queue {self.sim.goal_queue(request.robot_id)}"
+            ),
         )
 
     def on_load_map(self, request: LoadMap.Request, response: LoadMap.Response):

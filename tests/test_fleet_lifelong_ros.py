@@ -1,0 +1,62 @@
+"""A lifelong scene through real nodes: fleet_bringup with a task file, sim_node and the fleet planner (the
+shipped model) over DDS; goals appended through ``fleet/append_goals`` while it runs."""
+
+import json
+
+import numpy as np
+import pytest
+
+from fleet_helpers import run_bringup
+from primal.movingai import write_map
+from ros_helpers import call_service, require_ros_env
+
+STEPS = 30
+# MovingAI cells (y from the top line) of an open 8x8 map: three robots, each with errands a few cells apart.
+TASKS = {
+    "map": "open-8.map",
+    "max_steps": 100,
+    "agents": [
+        {"start": [0, 0], "goals": [[2, 0], [2, 2], [0, 2]]},
+        {"start": [7, 7], "goals": [[5, 7], [5, 5]]},
+        {"start": [7, 0], "goals": [[7, 2], [5, 2], [7, 2], [7, 0]]},
+    ],
+}
+
+
+@pytest.fixture(autouse=True)
+def _ros_env():
+    require_ros_env()
+
+
+def test_a_lifelong_scene_counts_every_arrival_the_log_records(ros_node, ros_executor, ros_processes, tmp_path):
+    from primal_msgs.msg import GridCell
+    from primal_msgs.srv import AppendGoals
+
+    write_map(tmp_path / "open-8.map", np.zeros((8, 8), dtype=bool))
+    (tmp_path / "tasks.json").write_text(json.dumps(TASKS))
+    answers = []
+
+    def append(proc):
+        for goals in ([GridCell(x=3, y=3), GridCell(x=9, y=0)], [GridCell(x=3, y=3)]):
+            answers.append(
+                call_service(
+                    ros_node, ros_executor, AppendGoals, "fleet/append_goals", [proc], robot_id="robot_0", goals=goals
+                )
+            )
+
+    args = ["--map", tmp_path / "open-8.map", "--tasks", tmp_path / "tasks.json", "--steps", str(STEPS)]
+    args += ["--fleet-planner", "--step-timeout", "10", "--step-period", "0.05"]
+    proc, summary, steps = run_bringup(ros_processes, tmp_path / "out", args, 240.0, while_running=append)
+
+    bad, good = answers
+    assert not bad.success and bad.message == "robot_0: goal (9, 0) is outside the 8x8 map", bad.message
+    assert good.success, good.message
+    assert summary["steps"] == summary["lifelong_steps"] == STEPS and len(steps) == STEPS
+    arrivals = [a for e in steps for a in e["arrivals"]]
+    per_robot = {r["robot_id"]: r["goals_reached"] for r in summary["robots"]}
+    assert per_robot == {rid: sum(a["robot_id"] == rid for a in arrivals) for rid in per_robot}
+    assert summary["goals_reached"] == len(arrivals) > 0 and summary["throughput"] == len(arrivals) / STEPS
+    assert summary["missing_moves"] == 0 and summary["rejected_moves"] == 0
+    assert f"{len(arrivals)} goals reached" in proc.stdout()
+    events = [json.loads(line) for line in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
+    assert [e["goals"] for e in events if e["event"] == "append_goals"] == [[{"x": 3, "y": 3}]]
