@@ -197,5 +197,10 @@ def test_bad_parameters_and_maps_fail_in_one_line(ros_processes, tmp_path):
         ),
         (["-p", f"map_path:={tmp_path / 'm.map'}", "-p", "step_timeout_s:=-1.0"], "step_timeout_s: must be"),
         ([], "map_path: parameter is required"),
+        (
+            ["-p", f"map_path:={tmp_path / 'm.map'}", "-p", f"tasks_path:={tmp_path / 'none.json'}"],
+            "none.json: no such file",
+        ),
+        (["-p", f"map_path:={tmp_path / 'm.map'}", "-p", "lifelong:=true"], "lifelong: needs the robots of scen_path"),
     ]
     assert_each_fails_in_one_line(ros_processes, [SIM_NODE, "--ros-args"], runs, "sim_node")
