@@ -8,7 +8,8 @@ import pytest
 from primal.errors import InputError
 from primal.eventlog import replay
 from primal.fleet import FleetSim
-from primal.grid import DELTAS, EAST, NUM_ACTIONS, STAY
+from primal.fleet_resume import fleet_at_end
+from primal.grid import DELTAS, EAST, NUM_ACTIONS, STAY, WEST
 from primal.lifelong.run import count_arrivals
 from primal.lifelong.tasks import DrawnGoals, GoalSequences
 from primal.planners.astar import distance_cache
@@ -60,7 +61,7 @@ def test_the_run_lasts_its_steps_and_the_summary_counts_throughput():
     sim = lifelong(GoalSequences([[(1, 0), (0, 0)]]), steps=3)
     assert not sim.lifelong_done()
     for _ in range(3):
-        step(sim, robot_0=EAST if sim.robots["robot_0"].goal[0] > sim.robots["robot_0"].cell[0] else 4)
+        step(sim, robot_0=EAST if sim.robots["robot_0"].goal[0] > sim.robots["robot_0"].cell[0] else WEST)
     assert sim.lifelong_done()
     summary = sim.summary()
     # Step 1 east onto (1, 0), step 2 west onto (0, 0), step 3 on the exhausted last goal again.
@@ -106,6 +107,19 @@ def test_drawn_goals_hand_out_appended_goals_before_drawing_again():
     while sim.robots["robot_0"].goals_reached == 0:
         step(sim, robot_0=EAST)
     assert sim.robots["robot_0"].goal == (0, 0)
+
+
+def test_a_robot_that_joins_a_lifelong_run_gets_goals_from_the_same_source():
+    sim = lifelong(DrawnGoals(CORRIDOR, [(0, 0)], seed=3))
+    sim.add_robot("late", (4, 0), (4, 0))
+    step(sim)
+    assert sim.robots["late"].goals_reached == 1 and sim.robots["late"].goal != (4, 0)  # drawn for it
+    sim = lifelong(GoalSequences([[(1, 0)]]))
+    sim.add_robot("late", (4, 0), (3, 0))
+    sim.append_goals("late", [(2, 0)])
+    step(sim)  # it joins with state 1: its first move is for step 2
+    step(sim, late=WEST)
+    assert sim.robots["late"].goals_reached == 1 and sim.robots["late"].goal == (2, 0)
 
 
 @pytest.mark.parametrize(
@@ -165,6 +179,7 @@ def test_arrivals_agree_with_the_lifelong_rule_and_the_log_replays(tmp_path):
     summary.write_text(json.dumps(sim.summary()))
     report = replay(log, summary)
     assert report.ok, report.violations
+    assert [r.goal for r in fleet_at_end(log)[1]] == [sim.robots[rid].goal for rid in sim.robot_ids]
     # A log whose arrivals disagree with the cells is caught.
     lines = log.read_text().splitlines()
     k = next(i for i, line in enumerate(lines) if '"arrivals":[{' in line.replace(" ", ""))
