@@ -133,6 +133,7 @@ class WindowPlanner:
     def after_step(self, world: GridWorld, arrived: np.ndarray) -> None:
         self.fallback.after_step(world, arrived)
 
+
 def distinct_goals(grid: np.ndarray, cells: Sequence[Cell], goals: Sequence[Cell]) -> list[Cell]:
     """Goals for a complete planner, which needs them distinct: where agents share a goal, the one nearest to it
     keeps it and each other one heads for the nearest cell to it that no agent has as its goal yet."""
