@@ -288,3 +288,31 @@ def test_fleet_viz_node_records_the_published_fleet(ros_env, ros_node, ros_execu
     assert ros_processes.killed == [], "fleet_viz ignored SIGINT"
     check_recording(rrd, cells, stamps)
     assert sorted(read(rrd, "/fleet/fov/sim_b")["step"]) == [0, 1, 2, 3]
+
+
+def test_a_lifelong_run_plots_goals_reached_and_throughput_and_labels_each_robots_count(tmp_path):
+    from primal.fleet import FleetSim
+    from primal.grid import EAST, WEST
+    from primal.lifelong.tasks import GoalSequences
+    from primal_sim.rerun_log import FleetRecorder
+
+    corridor = np.zeros((1, 4), dtype=bool)
+    sim = FleetSim(corridor, seed=0)
+    sim.add_robot("r", (0, 0), (0, 0))
+    sim.set_lifelong(GoalSequences([[(1, 0), (0, 0), (3, 0)]]), 6)
+    sim.start()
+    rrd = tmp_path / "life.rrd"
+    with FleetRecorder(rrd) as recorder:
+        recorder.log_map(corridor)
+        recorder.log_state(0, sim.state())
+        for action in (EAST, WEST, EAST, EAST, EAST, 0):
+            sim.submit_move("r", sim.step + 1, action)
+            sim.advance()
+            recorder.log_state(sim.step, sim.state())
+    reached = read(rrd, "/metrics/goals_reached")
+    # arrivals at steps 1 (cell 1) and 2 (cell 0); then 3 is reached at step 5 and counts again at step 6
+    assert reached["step"] == [1, 2, 3, 4, 5, 6]
+    assert [v[0] for v in reached["Scalars:scalars"]] == [1, 2, 2, 2, 3, 4]
+    throughput = read(rrd, "/metrics/throughput")
+    assert [round(v[0], 3) for v in throughput["Scalars:scalars"]] == [1.0, 1.0, 0.667, 0.5, 0.6, 0.667]
+    assert read(rrd, "/fleet/robots")["Points2D:labels"][-1] == ["r (4)"]

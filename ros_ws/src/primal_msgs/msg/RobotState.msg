@@ -22,6 +22,8 @@ uint8 status
 uint8 last_action
 bool last_move_failed
 uint32 steps_on_goal
+# Lifelong runs: goals this robot has reached so far (0 in one-shot runs).
+uint32 goals_reached
 # Fleet step of the robot's last position report.
 uint64 last_update_step
 # Who commands it: "primal", "rescue" or "none".

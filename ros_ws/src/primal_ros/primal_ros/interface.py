@@ -135,6 +135,7 @@ def robot_views(msg) -> list[RobotView]:
             _enum(RobotStatus, r.status),
             r.planner,
             bool(r.last_move_failed),
+            int(r.goals_reached),
         )
         for r in msg.robots
     ]

@@ -52,6 +52,9 @@ METRICS = {
     "robots": ("robots", (120, 120, 120)),
     "failed_moves": ("failed/blocked moves", (220, 40, 40)),
     "step_latency_ms": ("step latency (ms)", (120, 60, 200)),
+    # lifelong runs only
+    "goals_reached": ("goals reached", (40, 110, 200)),
+    "throughput": ("throughput (goals a step)", (200, 140, 20)),
 }
 
 
@@ -106,6 +109,9 @@ def default_blueprint(map_size: tuple[int, int] | None = None) -> rrb.Blueprint:
                 ),
                 rrb.TimeSeriesView(origin="/metrics/failed_moves", name="Failed / blocked moves"),
                 rrb.TimeSeriesView(origin="/metrics/step_latency_ms", name="Step latency"),
+                rrb.TimeSeriesView(
+                    origin="/metrics", contents=["/metrics/goals_reached", "/metrics/throughput"], name="Lifelong"
+                ),
             ),
             column_shares=[3, 2],
         ),
@@ -162,6 +168,7 @@ class FleetRecorder:
         self.width: int | None = None
         self._last_step: int | None = None
         self._last_key = None
+        self._lifelong = False  # a goal was reached: a lifelong run, whose counters are plotted
         self._last_stamp: int | None = None
         self._stamps: dict[int, int | None] = {}  # step -> stamp of its state
         self._cells: dict[int, dict[str, Cell]] = {}  # step -> robot id -> cell
@@ -229,8 +236,10 @@ class FleetRecorder:
         """The fleet at ``step``: robots, goals, goal lines, trails, fields of view and the step's metrics.
 
         ``robots`` have ``robot_id``, ``cell`` and ``goal`` (x, y) and may have
-        ``kind`` and ``last_move_failed`` (``primal.fleet.RobotView`` or
-        ``primal.fleet.Robot``): only those fields are drawn.  ``stamp``:
+        ``kind``, ``last_move_failed`` and ``goals_reached`` (``primal.fleet.RobotView``
+        or ``primal.fleet.Robot``): only those fields are drawn.  Goals reached (a
+        lifelong run's) are plotted with the throughput once the first is reached,
+        and each robot's count is in its label.  ``stamp``:
         nanoseconds since the epoch.  A repeat of the last state (same step
         and those fields, as the sim sends state 0 while it waits for
         planners) is not logged again; only its stamp is kept, as the start
@@ -244,9 +253,11 @@ class FleetRecorder:
                 (int(r.goal[0]), int(r.goal[1])),
                 kind=int(getattr(r, "kind", RobotKind.SIMULATED)),
                 last_move_failed=bool(getattr(r, "last_move_failed", False)),
+                goals_reached=int(getattr(r, "goals_reached", 0)),
             )
             for r in robots
         ]
+        reached = sum(r.goals_reached for r in robots)
         key = (step, tuple(robots))
         if key == self._last_key:
             self._last_stamp = stamp if stamp else self._last_stamp
@@ -263,7 +274,8 @@ class FleetRecorder:
             self._stamps.pop(old, None)
 
         self._set_time(step, stamp)
-        ids = [r.robot_id for r in robots]
+        self._lifelong |= reached > 0
+        ids = [f"{r.robot_id} ({r.goals_reached})" if self._lifelong else r.robot_id for r in robots]
         kinds = [r.kind for r in robots]
         cells = np.array([self.pixel(r.cell) for r in robots], dtype=np.float32).reshape(-1, 2)
         goals = np.array([self.pixel(r.goal) for r in robots], dtype=np.float32).reshape(-1, 2)
@@ -298,6 +310,8 @@ class FleetRecorder:
             robots=len(robots),
             failed_moves=sum(r.last_move_failed for r in robots),
             step_latency_ms=latency_ms,
+            goals_reached=reached if self._lifelong else None,
+            throughput=reached / step if self._lifelong and step > 0 else None,
         )
         return True
 

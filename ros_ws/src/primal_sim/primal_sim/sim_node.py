@@ -502,6 +502,7 @@ class SimNode(Node):
                 last_action=r.last_action,
                 last_move_failed=r.last_move_failed,
                 steps_on_goal=r.steps_on_goal,
+                goals_reached=r.goals_reached,
                 last_update_step=r.last_update_step,
                 planner=r.planner,
             )

@@ -101,6 +101,7 @@ class RobotView:
     status: RobotStatus = RobotStatus.IDLE
     planner: str = ""
     last_move_failed: bool = False
+    goals_reached: int = 0  # lifelong runs
 
     @property
     def movable(self) -> bool:
