@@ -63,7 +63,8 @@ def test_solves_random_instances(seed):
 def test_no_solution_when_two_agents_must_swap_in_a_dead_end():
     grid, starts, goals = _corridor_swap()
     res = lacam.plan(grid, starts, goals, time_limit=10.0)
-    assert not res.solved and res.reason == "no_solution" and res.runtime_s < 1.0
+    # proved in a handful of configurations (6 today), however loaded the machine
+    assert not res.solved and res.reason == "no_solution" and res.expanded <= 100
 
 
 def test_goal_in_another_region_has_no_solution():
@@ -85,7 +86,8 @@ def test_unsolvable_pocket_beside_a_busy_room_is_proved_quickly():
     starts = [room[k] for k in rng.permutation(len(room))[:40]] + [(9, 0), (9, 1)]
     goals = [room[k] for k in rng.permutation(len(room))[:40]] + [(9, 1), (9, 0)]
     res = lacam.plan(grid, starts, goals, time_limit=10.0)
-    assert res.reason == "no_solution" and res.runtime_s < 2.0
+    # the pocket's own configurations (6 today), not the room's
+    assert res.reason == "no_solution" and res.expanded <= 100
 
 
 @pytest.mark.slow
@@ -205,5 +207,5 @@ def test_scales_to_hundreds_of_agents():
     rng = np.random.default_rng(11)
     inst = random_instance(rng, 40, 0.1, 256)
     res = lacam.plan(inst.grid, inst.starts, inst.goals, time_limit=60.0)
-    assert res.solved and res.runtime_s < 20.0  # about 0.1 s alone on one core
+    assert res.solved and res.expanded <= 2_000  # 73 configurations today (0.07 s alone on one core)
     validate_plan(inst.grid, inst.starts, inst.goals, res.paths)

@@ -135,10 +135,9 @@ def test_odrm_greedy_fallback_keeps_the_bound(monkeypatch):
 @pytest.mark.parametrize("name", sorted(PLANNERS))
 def test_dead_end_corridor_has_no_solution(name):
     grid, starts, goals = corridor()
-    t0 = time.perf_counter()
     r = PLANNERS[name](grid, starts, goals, 10.0)
     assert (r.solved, r.reason, r.paths) == (False, "no_solution", [])
-    assert time.perf_counter() - t0 < 2.0
+    assert r.expanded <= 1_000  # proved without searching the joint space: 1-139 nodes today
 
 
 @pytest.mark.parametrize("name", sorted(PLANNERS))
@@ -149,10 +148,9 @@ def test_dead_end_among_other_agents_has_no_solution(name):
     grid[4, 0:6] = False  # a closed 1-wide corridor above it, cut off by the wall row y=3
     starts = [(0, 4), (1, 4), (0, 0), (8, 2)]
     goals = [(1, 4), (0, 4), (8, 2), (0, 0)]
-    t0 = time.perf_counter()
     r = PLANNERS[name](grid, starts, goals, 10.0)
     assert (r.solved, r.reason) == (False, "no_solution")
-    assert time.perf_counter() - t0 < 2.0
+    assert r.expanded <= 1_000  # proved without searching the joint space: 1-139 nodes today
 
 
 def test_prioritized_fails_where_odrm_and_cbs_succeed():
