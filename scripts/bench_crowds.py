@@ -14,18 +14,14 @@ its plan ends within the horizon.  Plans are validated
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 import time
-from collections import defaultdict
-from pathlib import Path
 
 from tqdm import tqdm
 
+from instance_folders import instance_cells, instance_seed
 from primal import solve
 from primal.movingai import read_map, read_scen
-
-NAME = re.compile(r"^(?P<kind>[a-z]+)-(?P<agents>\d+)-(?P<seed>\d+)\.map$")
 
 
 def planner_args(planner: str, horizon: int, time_limit: float, patience: int | None, model: str | None):
@@ -66,14 +62,7 @@ def main() -> int:
     p.add_argument("--model", help="model file (default: the shipped model)")
     p.add_argument("--baseline", default="pibt", help="the planner sums of costs are compared with (default pibt)")
     args = p.parse_args()
-    cells: dict[tuple[str, int], list[Path]] = defaultdict(list)
-    for f in sorted(Path(args.instances).glob("*.map")):
-        m = NAME.match(f.name)
-        if m:
-            cells[(m["kind"], int(m["agents"]))].append(f)
-    if args.cells:
-        wanted = {(k, int(a)) for k, a in (c.split(":") for c in args.cells.split(","))}
-        cells = {c: fs for c, fs in cells.items() if c in wanted}
+    cells = instance_cells(args.instances, ".map", args.cells)
     if not cells:
         print(f"bench_crowds: no KIND-AGENTS-SEED.map instances in {args.instances}", file=sys.stderr)
         return 2
@@ -92,7 +81,7 @@ def main() -> int:
             for f in tqdm(files, desc=f"{kind}@{agents} {planner}", leave=False, file=sys.stderr):
                 grid = read_map(str(f))
                 team = read_scen(str(f.with_suffix(".scen")), grid)
-                pargs.seed = int(NAME.match(f.name)["seed"])
+                pargs.seed = instance_seed(f)
                 t0 = time.perf_counter()
                 doc = solve.solve(grid, [a.start for a in team], [a.goal for a in team], pargs)
                 ok = doc["solved"] and doc["makespan"] <= args.horizon

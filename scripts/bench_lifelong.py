@@ -15,19 +15,16 @@ validated (:func:`primal.plans.validate_moves`) as ``primal lifelong`` does.
 from __future__ import annotations
 
 import argparse
-import re
 import sys
-from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from instance_folders import instance_cells, instance_seed
 from primal.lifelong import command
 from primal.lifelong.tasks import GoalSequences, read_tasks
 from primal.movingai import read_map
 
-NAME = re.compile(r"^(?P<kind>[a-z]+)-(?P<agents>\d+)-(?P<seed>\d+)\.tasks\.json$")
 # POGEMA benchmark, LMAPF, mean throughput over its instances: (RHCR, Follower).  Its warehouse is 33x46;
 # pogema-toolbox's generator makes 28x64 ones, so that row compares maps of one kind, not the same map.
 ANCHORS = {
@@ -56,14 +53,7 @@ def main() -> int:
     p.add_argument("--stall-steps", type=int, help="the rescue's stall (default: primal lifelong's)")
     p.add_argument("--model", help="model file (default: the shipped model)")
     args = p.parse_args()
-    cells: dict[tuple[str, int], list[Path]] = defaultdict(list)
-    for f in sorted(Path(args.instances).glob("*.tasks.json")):
-        m = NAME.match(f.name)
-        if m:
-            cells[(m["kind"], int(m["agents"]))].append(f)
-    if args.cells:
-        wanted = {(k, int(a)) for k, a in (c.split(":") for c in args.cells.split(","))}
-        cells = {c: fs for c, fs in cells.items() if c in wanted}
+    cells = instance_cells(args.instances, ".tasks.json", args.cells)
     if not cells:
         print(f"bench_lifelong: no KIND-AGENTS-SEED.tasks.json in {args.instances}", file=sys.stderr)
         return 2
@@ -84,7 +74,7 @@ def main() -> int:
             for f in tqdm(files, desc=f"{kind}@{agents} {planner}", leave=False, file=sys.stderr):
                 grid = read_map(f.with_name(f.name.replace(".tasks.json", ".map")))
                 tasks = read_tasks(f, grid)
-                pargs.seed = int(NAME.match(f.name)["seed"])
+                pargs.seed = instance_seed(f)
                 doc = command.run_document(pargs, grid, tasks.starts, GoalSequences(tasks.goals), tasks.max_steps)
                 throughput.append(doc["throughput"])
                 medians.append(doc["step_time_ms"]["median"])

@@ -139,6 +139,18 @@ _RUNNERS: dict[str, Callable[..., PlanResult | tuple[PlanResult, dict]]] = {
 }
 
 
+def add_shield_patience(p: argparse.ArgumentParser) -> None:
+    """``--shield-patience``, as ``primal solve`` and ``primal lifelong`` take it."""
+    p.add_argument(
+        "--shield-patience",
+        type=int,
+        default=DEFAULT_PATIENCE,
+        metavar="STEPS",
+        help=f"primal+shield: steps off its goal after which an agent ranks its moves by true distance "
+        f"rather than by the policy (0: plain PIBT; default {DEFAULT_PATIENCE})",
+    )
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--map", required=True, help="MovingAI .map file")
     p.add_argument("--scen", required=True, help="MovingAI .scen file")
@@ -165,14 +177,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="primal+rescue: steps without progress (a new agent on goal, or the remaining distance at a new low) "
         f"that start a rescue (default {DEFAULT_STALL_STEPS})",
     )
-    p.add_argument(
-        "--shield-patience",
-        type=int,
-        default=DEFAULT_PATIENCE,
-        metavar="STEPS",
-        help=f"primal+shield: steps off its goal after which an agent ranks its moves by true distance "
-        f"rather than by the policy (0: plain PIBT; default {DEFAULT_PATIENCE})",
-    )
+    add_shield_patience(p)
     p.add_argument("--model", help="model file of the learned policy (default: the shipped model)")
     p.add_argument(
         "--decision-mode",

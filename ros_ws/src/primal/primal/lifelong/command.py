@@ -32,7 +32,7 @@ from ..grid import world_to_movingai
 from ..movingai import read_map
 from ..plans import validate_moves
 from ..rescue import DEFAULT_STALL_STEPS
-from ..shield import DEFAULT_PATIENCE
+from ..solve import add_shield_patience
 from .run import DEFAULT_WINDOW, LifelongResult, ShieldPlanner, WindowPlanner, run_lifelong
 from .tasks import DEFAULT_DRAWN_STEPS, DrawnGoals, GoalSequences, read_tasks
 
@@ -71,14 +71,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="primal+shield+rescue: steps an agent may go without coming closer to its goal before LaCAM takes "
         f"the team for half as many steps (default {DEFAULT_STALL_STEPS})",
     )
-    p.add_argument(
-        "--shield-patience",
-        type=int,
-        default=DEFAULT_PATIENCE,
-        metavar="STEPS",
-        help=f"primal+shield: steps off its goal after which an agent ranks by true distance (default "
-        f"{DEFAULT_PATIENCE})",
-    )
+    add_shield_patience(p)
     p.add_argument("--model", help="model file of the learned policy (default: the shipped model)")
     p.add_argument("--seed", type=int, default=0, help="seed of drawn starts and goals, the policy and the world")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
