@@ -21,7 +21,7 @@ setup(
         "matplotlib>=3.11",  # training curves and evaluation plots
     ],
     # The Rerun views (primal solve --rerun, the fleet viewer, training curves) import it when asked for.
-    extras_require={"rerun": ["rerun-sdk[catalog]>=0.41"]},
+    extras_require={"rerun": ["rerun-sdk[catalog]>=0.41"], "test": ["pettingzoo>=1.27"]},
     zip_safe=True,
     maintainer="primal fleet developers",
     maintainer_email="primal-fleet@example.org",
