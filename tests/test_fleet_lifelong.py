@@ -188,3 +188,40 @@ def test_arrivals_agree_with_the_lifelong_rule_and_the_log_replays(tmp_path):
     lines[k] = json.dumps(e)
     log.write_text("\n".join(lines) + "\n")
     assert any("records arrivals of []" in v for v in replay(log).violations)
+
+
+def test_a_physical_robot_counts_its_arrival_once_its_move_is_settled(tmp_path):
+    sim = FleetSim(CORRIDOR, seed=0)
+    sim.add_robot("robot_0", (0, 0), (0, 0), kind="physical")
+    sim.add_robot("robot_1", (4, 0), (4, 0))
+    sim.set_lifelong(GoalSequences([[(1, 0), (1, 0), (2, 0), (3, 0)], [(4, 0)]]), 10)
+    sim.set_confirms_moves("robot_0")
+    sim.start()
+    robot = sim.robots["robot_0"]
+
+    def arrived(event):
+        return [(a["robot_id"], a["goal"]["x"]) for a in event["arrivals"]]
+
+    event = step(sim, robot_0=EAST)
+    # The simulated robot counts at once; the physical one's move onto its goal may yet be undone.
+    assert arrived(event) == [("robot_1", 4)] and robot.goals_reached == 0
+    sim.undo_move("robot_0", "did not arrive")
+    assert robot.cell == (0, 0) and robot.goals_reached == 0 and arrived(event) == [("robot_1", 4)]
+    sim.release("robot_0")
+    event = step(sim, robot_0=EAST)
+    sim.confirm_move("robot_0")
+    assert arrived(event) == [("robot_1", 4), ("robot_0", 1)] and robot.goal == (1, 0) and robot.goals_reached == 1
+    # Undone back onto its goal (the same cell again): that counts, where it stands.
+    event = step(sim, robot_0=EAST)
+    sim.undo_move("robot_0", "did not arrive")
+    assert arrived(event) == [("robot_1", 4), ("robot_0", 1)] and robot.goal == (2, 0) and robot.goals_reached == 2
+    sim.release("robot_0")
+    # Neither confirmed nor undone before the next step: the move stands and counts in its own step's record.
+    event = step(sim, robot_0=EAST)
+    assert arrived(step(sim)) == [("robot_1", 4)]
+    assert arrived(event) == [("robot_1", 4), ("robot_0", 2)] and robot.goal == (3, 0) and robot.goals_reached == 3
+    log, summary = tmp_path / "events.jsonl", tmp_path / "summary.json"
+    log.write_text("".join(json.dumps(e) + "\n" for e in sim.pop_events()))
+    summary.write_text(json.dumps(sim.summary()))
+    report = replay(log, summary)
+    assert report.ok, report.violations

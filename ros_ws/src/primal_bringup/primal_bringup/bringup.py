@@ -107,8 +107,6 @@ def node_parameters(
     ids = [rid for rid, _ in robots]
     if lifelong_steps and not (tasks_path or lifelong):
         raise InputError("--steps", "is the length of a lifelong scene: needs --tasks or --lifelong")
-    if physical and (tasks_path or lifelong):
-        raise InputError("--physical", "physical robots are not supported in a lifelong scene")
     if not 0 <= physical <= len(ids):
         raise InputError("--physical", f"{physical} physical robots asked for, the scene has {len(ids)}")
     if step_resolution not in STEP_RESOLUTIONS:
@@ -162,6 +160,8 @@ def node_parameters(
         nodes.update({f"planner_{rid}": {"robot_id": rid, **policy} for rid in ids})
     if rescue:
         nodes[RESCUE_NODE] = {"stall_steps": stall_steps, "max_steps": max_steps, "seed": seed}
+        if tasks_path or lifelong:
+            nodes[RESCUE_NODE].update(lifelong=True, max_steps=0)  # a lifelong run has no cap to finish by
     return nodes
 
 

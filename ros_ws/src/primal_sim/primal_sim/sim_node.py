@@ -27,6 +27,8 @@ sends each such robot's executed move on ``<robot_id>/command`` and publishes
 the next state only when every one of them reported arriving, at most
 ``physical_timeout_s``; one that did not arrive is put back on the cell it
 left and held there STALLED (no robot may enter that cell during the step).
+In a lifelong run such a robot's arrival counts once its move is settled, so
+an undone move never takes back a counted goal.
 A bridge reporting lost/stale/stalled, or silent for ``physical_stale_s``,
 holds its robot as an obstacle until it reports the robot fine on its cell.
 
@@ -248,12 +250,9 @@ class SimNode(Node):
             raise InputError("tasks_path", "the task file gives the robots: not with scen_path or fleet_path")
         if p["lifelong"] and not (p["scen_path"] or p["fleet_path"]):
             raise InputError("lifelong", "needs the robots of scen_path or fleet_path (or tasks_path instead)")
-        if p["tasks_path"] or p["lifelong"]:
-            # Not yet: a resumed run would need its goal sources' state, and an undone physical move would take
-            # back an arrival already counted and its next goal already handed out.
-            for name in ("resume_from", "physical_robots"):
-                if p[name]:
-                    raise InputError(name, "not supported in a lifelong run (tasks_path or lifelong)")
+        if (p["tasks_path"] or p["lifelong"]) and p["resume_from"]:
+            # Not yet: a resumed run would need its goal sources' state (the draws made, the queues appended).
+            raise InputError("resume_from", "not supported in a lifelong run (tasks_path or lifelong)")
         if p["step_resolution"] not in STEP_RESOLUTIONS:
             raise InputError(
                 "step_resolution", f"must be one of {', '.join(STEP_RESOLUTIONS)}, got {p['step_resolution']!r}"
@@ -322,6 +321,8 @@ class SimNode(Node):
                 if msg.status == RobotStatus.STALLED or cell_of(msg.cell) != self.sim.robots[rid].cell:
                     self.sim.undo_move(rid, f"its bridge reports status {msg.status} at {cell_of(msg.cell)}")
                     self.get_logger().warning(f"{rid} did not arrive: held stalled at {self.sim.robots[rid].cell}")
+                else:
+                    self.sim.confirm_move(rid)
             elif now > self._physical_deadline:
                 del self._pending[rid]
                 self.sim.undo_move(rid, f"no arrival within {self.params['physical_timeout_s']} s")
@@ -379,7 +380,8 @@ class SimNode(Node):
             f"rescue ({msg.reason}, decided on state {msg.step}): "
             + (f"{len(ids)} robots from step {self.sim.step + 1}" if ids else "robots handed back")
         )
-        self._flush_events()
+        if not self._step_unpublished:  # else the step's record may still be corrected (undo_move, confirm_move)
+            self._flush_events()
 
     def on_move(self, topic_robot_id: str, msg: GridMove) -> None:
         if self.done_reason is not None:

@@ -47,7 +47,11 @@ class FleetSim:
     :func:`primal.lifelong.run.run_lifelong` does: a robot on its goal after
     step t (t >= 1) has reached it, and its next goal applies from step t on,
     so the state of step t already carries it.  The run lasts a fixed number
-    of steps (:meth:`lifelong_done`); robots may share goals.
+    of steps (:meth:`lifelong_done`); robots may share goals.  A robot that
+    confirms its moves (a physical one) counts an arrival only where it stands
+    once its move of the step is settled: confirmed (:meth:`confirm_move`), or
+    undone (:meth:`undo_move`, back on the cell it left); so a counted goal is
+    never taken back.
     """
 
     def __init__(self, grid: np.ndarray, seed: int | None = None, step_resolution: str = "random_order"):
@@ -78,6 +82,8 @@ class FleetSim:
         self.lifelong: GoalSource | None = None  # where arrivals' next goals come from (see set_lifelong)
         self.lifelong_steps = 0
         self._agent: dict[str, int] = {}  # robot id -> its agent index in self.lifelong
+        # Lifelong: move-confirming robots that moved in the last step; their arrival waits for confirm_move.
+        self._unconfirmed: set[str] = set()
 
     # --- robots ------------------------------------------------------------------
     @property
@@ -169,6 +175,7 @@ class FleetSim:
         self._moves.pop(robot_id, None)
         self._map_lost.discard(robot_id)
         self._agent.pop(robot_id, None)
+        self._unconfirmed.discard(robot_id)
         self.rescued = self.rescued - {robot_id}
         if self._next_rescue is not None:
             self._next_rescue = self._next_rescue - {robot_id}
@@ -240,11 +247,11 @@ class FleetSim:
         )
         return cells
 
-    def _arrive(self) -> list[dict]:
+    def _arrive(self, robot_ids: Sequence[str]) -> list[dict]:
         """The lifelong rule after a step: every robot on its goal has reached it and takes its next goal."""
         assert self.lifelong is not None
         arrivals = []
-        for rid in self._ids:
+        for rid in robot_ids:
             robot = self.robots[rid]
             if robot.cell != robot.goal:
                 continue
@@ -402,6 +409,8 @@ class FleetSim:
         """Resolve step ``step + 1`` from the accepted moves (a missing move is STAY); returns its event record."""
         if not self.started:
             self.start()
+        for rid in [r for r in self._ids if r in self._unconfirmed]:
+            self.confirm_move(rid)  # neither undone nor confirmed: the move stands
         expected = set(self.expected())
         actions = np.array(
             [self._moves[rid].action if rid in self._moves else STAY for rid in self._ids], dtype=np.int64
@@ -460,7 +469,13 @@ class FleetSim:
                 }
             )
         self._check_safety(before)
-        arrivals = self._arrive() if self.lifelong is not None else None
+        arrivals = None
+        if self.lifelong is not None:
+            # A move that may yet be undone counts no arrival: it waits for confirm_move (or undo_move).
+            self._unconfirmed = {
+                rid for i, rid in enumerate(self._ids) if self.robots[rid].confirms_moves and result.executed[i] != STAY
+            }
+            arrivals = self._arrive([rid for rid in self._ids if rid not in self._unconfirmed])
         if self._next_rescue is not None:
             for rid in self.rescued - self._next_rescue:
                 self.robots[rid].planner = "none"  # until its planner's next move
@@ -633,6 +648,23 @@ class FleetSim:
             {"event": "release", "step": self.step, "robot_id": robot_id, "cell": cell_dict(robot.cell)}
         )
 
+    def confirm_move(self, robot_id: str) -> None:
+        """The robot's move of the last step happened (its bridge reports it on the cell).  In lifelong mode its
+        arrival, if it stands on its goal, counts now, in that step's record: call it before the step's events
+        are popped, as :meth:`undo_move`.  So a counted goal is never taken back."""
+        self._robot(robot_id)
+        if robot_id in self._unconfirmed:
+            self._unconfirmed.discard(robot_id)
+            self._arrive_settled(robot_id)
+
+    def _arrive_settled(self, robot_id: str) -> None:
+        # The lifelong rule for one robot whose move of the last step is settled, added to the step's record.
+        arrivals = self._arrive([robot_id])
+        event = self._last_step_event
+        if arrivals and event is not None:
+            event["arrivals"] += arrivals
+            event["solved"] = self.solved()
+
     def undo_move(self, robot_id: str, reason: str = "") -> None:
         """The robot's move of the last step did not happen (a physical robot did not arrive): put it back on
         the cell it left and hold it there, stalled.  Nobody can have entered that cell in the step (see
@@ -658,6 +690,9 @@ class FleetSim:
         record = next(r for r in event["robots"] if r["robot_id"] == robot_id)
         record.update(to=cell_dict(back), executed=STAY, failed=True)
         event["solved"] = self.solved()
+        if robot_id in self._unconfirmed:  # back where it was: on its goal there, that counts
+            self._unconfirmed.discard(robot_id)
+            self._arrive_settled(robot_id)
         self.hold(robot_id, RobotStatus.STALLED, reason)
 
     def _check_safety(self, before: Sequence[Cell]) -> None:
