@@ -1,5 +1,7 @@
 """The fleet's rescue planner without ROS: FleetRescuer driving a FleetSim as the nodes do."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -243,3 +245,32 @@ def test_a_lost_claim_is_planned_and_claimed_again():
     sim.set_rescue(again.robot_ids, again.step, again.reason, again.planned_steps, again.runtime_s)
     run(sim, rescuer, lambda r: STAY)
     assert sim.solved() and [r["reason"] for r in sim.summary()["rescues"]] == ["replan"]
+
+
+def test_a_lifelong_rescue_plans_shared_goals_replans_arrivals_and_hands_back_in_time(tmp_path):
+    from primal.eventlog import replay
+    from primal.lifelong.tasks import GoalSequences
+
+    # b and c share a goal, d's is under the physical robot p: LaCAM gets them distinct and free.
+    sim = FleetSim(GRID, seed=0)
+    for rid, cell in [("a", (0, 3)), ("b", (5, 0)), ("c", (4, 2)), ("d", (3, 1)), ("p", (5, 3))]:
+        sim.add_robot(rid, cell, cell, RobotKind.PHYSICAL if rid == "p" else RobotKind.SIMULATED)
+    sim.set_lifelong(GoalSequences([[(1, 3), (0, 3)], [(3, 3)], [(3, 3)], [(5, 3)], [(5, 3)]]), 40)
+    rescuer = FleetRescuer(GRID, stall_steps=6, max_steps=40, lifelong=True)
+    claims, events = run(sim, rescuer, lambda r: STAY, max_steps=40)
+    rescues = [c for c in claims if c.reason == "stall"]
+    assert len(rescues) >= 2 and all("p" not in c.robot_ids for c in claims)
+    # a arrives one planned step in: its next goal is planned afresh, the same robots still under rescue.
+    assert claims[1].reason == "replan" and claims[1].robot_ids == rescues[0].robot_ids
+    ends = [c.step for c in claims if not c.robot_ids]
+    # A rescue lasts at most stall_steps // 2 = 3 steps after its claim applies (less if its plan ends), then
+    # hands back; no step cap.
+    lengths = [end - start.step - 1 for start, end in zip(rescues, ends)]
+    assert lengths[0] == 3 and max(lengths) == 3 and len(ends) == len(rescues)
+    assert sum(any(r["source"] == RESCUE for r in e["robots"]) for e in events) == sum(lengths)
+    assert sim.robots["a"].goals_reached >= 2 and sim.summary()["failed_moves"] == 0
+    log, summary = tmp_path / "events.jsonl", tmp_path / "summary.json"
+    log.write_text("".join(json.dumps(e) + "\n" for e in sim.pop_events()))
+    summary.write_text(json.dumps(sim.summary()))
+    report = replay(log, summary)
+    assert report.ok, report.violations

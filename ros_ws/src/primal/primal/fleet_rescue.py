@@ -42,6 +42,17 @@ and waits for the next stall.  A claim the sim has not applied after
 :data:`CLAIM_RETRY_STATES` states was lost (a volatile message sent before the
 sim matched, a lossy link): the robots kept moving under their planners, so the
 rescuer plans again from where they are and claims again.
+
+Lifelong runs (``lifelong``).  Every arrival hands its robot a next goal, so
+the team as a whole rarely stops progressing while a few robots are locked:
+a stall is some robot that has not come closer to its current goal than ever
+before (since that goal was set) for ``stall_steps`` steps (``Progress`` mode
+``agent``, as :class:`primal.lifelong.policy.RescuedPlanner`).  The plan takes
+the robots to their current goals, made distinct (robots may share a goal, or
+have one under a fixed robot: :func:`primal.lifelong.run.distinct_goals`),
+and runs for at most ``stall_steps // 2`` fleet steps after the claim, then
+hands back.  A claimed robot's goal that changes meanwhile (it arrived) is
+re-planned from that state.  ``max_steps`` does not apply: the run has no end to finish by.
 """
 
 from __future__ import annotations
@@ -54,6 +65,7 @@ import numpy as np
 from .errors import InputError
 from .fleet import RESCUE, RobotView
 from .grid import STAY, Cell, action_between
+from .lifelong.run import distinct_goals
 from .planners import lacam
 from .plans import pad_paths
 from .rescue import DEFAULT_STALL_STEPS, Progress
@@ -94,6 +106,7 @@ class FleetRescuer:
         cap_margin: int = DEFAULT_CAP_MARGIN,
         time_limit: float = DEFAULT_TIME_LIMIT_S,
         seed: int = 0,
+        lifelong: bool = False,
     ):
         if stall_steps < 1:
             raise InputError("stall_steps", f"must be at least 1, got {stall_steps}")
@@ -105,13 +118,18 @@ class FleetRescuer:
         self.cap_margin = cap_margin
         self.time_limit = time_limit
         self.seed = seed
+        self.lifelong = lifelong
+        self.horizon = max(1, stall_steps // 2) if lifelong else 0  # fleet steps a lifelong rescue lasts
+        self._deadline = 0  # the state at which a lifelong rescue hands back
+        self._goals: dict[str, Cell] = {}  # lifelong: each robot's goal in the last state (arrivals change it)
+        self._planned_goals: tuple[Cell, ...] = ()  # the claimed robots' goals when planned
         self.claimed: tuple[str, ...] = ()  # the robots of the current plan
         self.plan: list[list[Cell]] = []  # per claimed robot, padded; plan[i][0] its cell when planned
         self.t = 0  # the last plan configuration every claimed robot reached
         self.applied = False  # a fleet state showed every claimed robot under rescue
         self._claimed_at = 0  # the state of the last claim
-        self._fleet_key: frozenset[tuple[str, Cell]] | None = None
-        self._progress = Progress(self.grid, stall_steps)
+        self._fleet_key: object = None  # the fleet as progress is measured for (see _key)
+        self._progress = Progress(self.grid, stall_steps, mode="agent" if lifelong else "team")
         self._failed_at: int | None = None  # the state of the last plan not found
         self.plans = 0
 
@@ -124,21 +142,34 @@ class FleetRescuer:
         if self.active:
             return self._execute(step, robots)
         cells, goals = [r.cell for r in robots], [r.goal for r in robots]
-        key = frozenset((r.robot_id, r.goal) for r in robots)
+        key = self._key(robots)
         if key != self._fleet_key:
             self._fleet_key = key
             self._progress.restart(step, cells, goals)
+        elif self.lifelong:  # an arrival's robot is measured afresh towards its next goal
+            changed = [i for i, r in enumerate(robots) if self._goals.get(r.robot_id) != r.goal]
+            self._progress.restart_agents(step, changed, cells, goals)
+        self._goals = {r.robot_id: r.goal for r in robots}
         stalled = self._progress.stalled(step, cells, goals)
         if not robots or cells == goals:
             return Output()
-        capped = self.max_steps and step >= self.max_steps - self.cap_margin
+        capped = self.max_steps and not self.lifelong and step >= self.max_steps - self.cap_margin
         retry = self._failed_at is None or step - self._failed_at >= self.stall_steps
         if retry and (capped or stalled):
             out = self._plan(step, robots, "step_cap" if capped else "stall")
             if out.claim is None:
                 self._failed_at = step  # try again after another stall_steps
+            else:
+                self._deadline = step + 1 + self.horizon  # the claim applies with step + 1
             return out
         return Output()
+
+    def _key(self, robots: Sequence[RobotView]) -> object:
+        # One-shot: a goal change makes a new problem.  Lifelong: goals change with every arrival, so only the
+        # robots (in state order, as Progress counts them per robot) are the fleet.
+        if self.lifelong:
+            return tuple(r.robot_id for r in robots)
+        return frozenset((r.robot_id, r.goal) for r in robots)
 
     def _plan(self, step: int, robots: Sequence[RobotView], reason: str) -> Output:
         movers = [r for r in robots if r.movable]
@@ -148,11 +179,18 @@ class FleetRescuer:
                 grid[r.cell[1], r.cell[0]] = True
         if not movers:
             return Output(failed="no movable robot")
+        goals = [r.goal for r in movers]
+        if self.lifelong:
+            # Shared goals, or a goal under a fixed robot (which keeps it, standing on it): LaCAM needs them
+            # distinct and free.
+            fixed = [r for r in robots if not r.movable]
+            cells = [r.cell for r in fixed] + [r.cell for r in movers]
+            goals = distinct_goals(self.grid, cells, [r.cell for r in fixed] + goals)[len(fixed) :]
         try:
             res = lacam.plan(
                 grid,
                 [r.cell for r in movers],
-                [r.goal for r in movers],
+                goals,
                 time_limit=self.time_limit,
                 seed=self.seed + self.plans,
                 rotations=False,
@@ -165,6 +203,7 @@ class FleetRescuer:
         if all(len(p) == 1 for p in res.paths):
             return Output(failed="every movable robot is on its goal (the others are fixed)")
         self.claimed = tuple(r.robot_id for r in movers)
+        self._planned_goals = tuple(r.goal for r in movers)
         self.plan = pad_paths(res.paths)
         self.t = 0
         self.applied = False
@@ -175,7 +214,8 @@ class FleetRescuer:
     def _hand_back(self, step: int, robots: Sequence[RobotView], reason: str = "done") -> Output:
         self.claimed, self.plan, self.t, self.applied = (), [], 0, False
         self._failed_at = step if reason == "failed" else None
-        self._fleet_key = frozenset((r.robot_id, r.goal) for r in robots)
+        self._fleet_key = self._key(robots)
+        self._goals = {r.robot_id: r.goal for r in robots}
         self._progress.restart(step, [r.cell for r in robots], [r.goal for r in robots])
         return Output(claim=Claim(step, (), reason))
 
@@ -191,6 +231,10 @@ class FleetRescuer:
                 return self._replan(step, robots)  # the claim was lost
             return Output()  # the claim is not applied yet: the planners still command them
         self.applied = True
+        if self.horizon and step >= self._deadline:
+            return self._hand_back(step, robots)
+        if any(by_id[rid].goal != g for rid, g in zip(self.claimed, self._planned_goals)):
+            return self._replan(step, robots)  # an arrival: its robot heads for its next goal
         here = [by_id[rid].cell for rid in self.claimed]
         last = len(self.plan[0]) - 1
         while self.t < last and all(c == p[self.t + 1] for c, p in zip(here, self.plan)):

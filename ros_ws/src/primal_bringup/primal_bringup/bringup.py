@@ -161,7 +161,7 @@ def node_parameters(
     if rescue:
         nodes[RESCUE_NODE] = {"stall_steps": stall_steps, "max_steps": max_steps, "seed": seed}
         if tasks_path or lifelong:
-            nodes[RESCUE_NODE].update(lifelong=True, max_steps=0)  # a lifelong run has no cap to finish by
+            nodes[RESCUE_NODE]["lifelong"] = True
     return nodes
 
 

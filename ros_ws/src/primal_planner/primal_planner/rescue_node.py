@@ -78,6 +78,7 @@ class RescueNode(Node):
                 self.p["cap_margin"],
                 self.p["time_limit_s"],
                 self.p["seed"],
+                self.p["lifelong"],
             )
         if self._pending is not None:
             pending, self._pending = self._pending, None

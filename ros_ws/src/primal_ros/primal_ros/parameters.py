@@ -194,6 +194,11 @@ RESCUE_PLANNER = {
     "cap_margin": Param(DEFAULT_CAP_MARGIN, "steps before max_steps at which the rescue starts regardless", low=0),
     "time_limit_s": Param(DEFAULT_TIME_LIMIT_S, "LaCAM's time limit per plan", **_POSITIVE),
     "seed": Param(0, "LaCAM's tie-breaking seed", low=0),
+    "lifelong": Param(
+        False,
+        "the sim runs lifelong: a stall is a robot without progress to its current goal; "
+        "a rescue lasts stall_steps / 2 steps (max_steps does not apply)",
+    ),
 }
 
 AGV_BRIDGE = {
