@@ -188,16 +188,17 @@ def is_planner(node_name: str) -> bool:
     return node_executable(node_name) == ("primal_planner", "planner_node")
 
 
-def parse_join(text: str) -> tuple[int, str, tuple[int, int], tuple[int, int]]:
-    """``ID:X,Y:GX,GY@STEP`` -> (step, id, cell, goal)."""
+def parse_join(text: str) -> tuple[int, str, tuple[int, int], tuple[tuple[int, int], ...]]:
+    """``ID:X,Y:GX,GY[:GX,GY...]@STEP`` -> (step, id, cell, goals)."""
     try:
         spec, step = text.split("@")
-        rid, cell, goal = spec.split(":")
-        cx, cy = (int(v) for v in cell.split(","))
-        gx, gy = (int(v) for v in goal.split(","))
-        return int(step), rid, (cx, cy), (gx, gy)
+        rid, *cells = spec.split(":")
+        (cx, cy), *goals = [tuple(int(v) for v in c.split(",")) for c in cells]
+        if not goals or any(len(c) != 2 for c in [(cx, cy), *goals]):
+            raise ValueError
+        return int(step), rid, (cx, cy), tuple(goals)
     except ValueError:
-        raise InputError(f"--join {text}", "expected ID:X,Y:GX,GY@STEP") from None
+        raise InputError(f"--join {text}", "expected ID:X,Y:GX,GY[:GX,GY...]@STEP") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -226,8 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--join",
         action="append",
         default=[],
-        metavar="ID:X,Y:GX,GY@STEP",
-        help="add a simulated robot at cell X,Y with goal GX,GY once the fleet reaches STEP",
+        metavar="ID:X,Y:GX,GY[:GX,GY...]@STEP",
+        help="add a simulated robot at cell X,Y with goal GX,GY once the fleet reaches STEP; "
+        "in a lifelong scene, further goals are appended to its queue (fleet/append_goals)",
     )
     p.add_argument(
         "--max-steps",
@@ -393,6 +395,8 @@ def main(argv=None) -> int:
                 lifelong_steps=args.steps,
             )
             joins = sorted(parse_join(j) for j in args.join)
+            if any(len(goals) > 1 for *_, goals in joins) and not (args.tasks or args.lifelong):
+                raise InputError("--join", "several goals need a lifelong scene (--tasks or --lifelong)")
             exes = {name: _executable(*node_executable(name)) for name in nodes}
             join_exe = _executable("primal_planner", "planner_node")
             viz_exe = _executable("primal_sim", "fleet_viz") if args.rrd else None
@@ -486,7 +490,8 @@ def main(argv=None) -> int:
 
 
 class _Joiner:
-    """Adds the ``--join`` robots through ``fleet/add_robot`` when the fleet state reaches their step."""
+    """Adds the ``--join`` robots through ``fleet/add_robot`` when the fleet state reaches their step, and
+    appends their further goals through ``fleet/append_goals``."""
 
     def __init__(self, joins):
         import rclpy
@@ -494,8 +499,8 @@ class _Joiner:
         from rclpy.signals import SignalHandlerOptions
 
         from primal_msgs.msg import FleetState
-        from primal_msgs.srv import AddRobot
-        from primal_ros.interface import ADD_ROBOT_SERVICE, STATE_QOS, STATE_TOPIC
+        from primal_msgs.srv import AddRobot, AppendGoals
+        from primal_ros.interface import ADD_ROBOT_SERVICE, APPEND_GOALS_SERVICE, STATE_QOS, STATE_TOPIC
 
         self._rclpy = rclpy
         self.context = rclpy.context.Context()
@@ -507,8 +512,11 @@ class _Joiner:
         self.todo = list(joins)
         self.step = 0
         self.future = None
+        self._appending = False  # self.future is the append_goals call of self.todo[0]
         self._request = AddRobot.Request
+        self._append_request = AppendGoals.Request
         self.client = self.node.create_client(AddRobot, ADD_ROBOT_SERVICE)
+        self.append_client = self.node.create_client(AppendGoals, APPEND_GOALS_SERVICE)
         self.node.create_subscription(FleetState, STATE_TOPIC, self._on_state, STATE_QOS)
 
     def _on_state(self, msg) -> None:
@@ -519,16 +527,25 @@ class _Joiner:
         self.executor.spin_once(timeout_sec=POLL_S)
         added = []
         if self.future is not None and self.future.done():
-            (_, rid, _, _), result = self.todo.pop(0), self.future.result()
+            (_, rid, _, goals), result = self.todo[0], self.future.result()
             self.future = None
-            if result.success:
+            if not result.success:
+                say(f"{'append_goals' if self._appending else 'add_robot'} {rid} refused: {result.message}")
+            elif not self._appending:
                 added.append(rid)
-            else:
-                say(f"add_robot {rid} refused: {result.message}")
-        if self.future is None and self.todo and self.step >= self.todo[0][0] and self.client.service_is_ready():
-            _, rid, cell, goal = self.todo[0]
+                if len(goals) > 1:
+                    self._appending = True
+                    self.future = self.append_client.call_async(
+                        self._append_request(robot_id=rid, goals=[grid_cell(g) for g in goals[1:]])
+                    )
+            if self.future is None:
+                self.todo.pop(0)
+                self._appending = False
+        ready = self.client.service_is_ready() and self.append_client.service_is_ready()
+        if self.future is None and self.todo and self.step >= self.todo[0][0] and ready:
+            _, rid, cell, goals = self.todo[0]
             self.future = self.client.call_async(
-                self._request(robot_id=rid, kind=0, cell=grid_cell(cell), goal=grid_cell(goal))
+                self._request(robot_id=rid, kind=0, cell=grid_cell(cell), goal=grid_cell(goals[0]))
             )
         return added
 
