@@ -15,7 +15,7 @@ export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-42}
 start=$(date +%s.%N)
 ros_ws/install/primal_bringup/lib/primal_bringup/fleet_bringup \
     --map maps/factory-40x30.map --tasks maps/factory-errands.tasks.json --physical 2 \
-    --join robot_4:4,10:6,18:34,8:14,21:34,8:22,24:34,8@40 --rescue --stall-steps 16 \
+    --join robot_4:4,10:13,18:34,8:13,21:34,8:13,18:34,8@50 --rescue --stall-steps 16 \
     --decision-mode sample --seed 0 --step-timeout 5 \
     --summary "$out/summary.json" --event-log "$out/events.jsonl" --rrd "$out/fleet.rrd" \
     > "$out/bringup.log" 2>&1 || { tail -40 "$out/bringup.log"; exit 1; }

@@ -263,11 +263,12 @@ def test_a_lifelong_rescue_plans_shared_goals_replans_arrivals_and_hands_back_in
     # a arrives one planned step in: its next goal is planned afresh, the same robots still under rescue.
     assert claims[1].reason == "replan" and claims[1].robot_ids == rescues[0].robot_ids
     ends = [c.step for c in claims if not c.robot_ids]
-    # A rescue lasts at most stall_steps // 2 = 3 steps after its claim applies (less if its plan ends), then
-    # hands back; no step cap.
+    # A rescue moves its robots for at most stall_steps // 2 = 3 steps after its claim applies (less if its plan
+    # ends), then hands back, and they stay for the step the hand-back applies with; no step cap.
     lengths = [end - start.step - 1 for start, end in zip(rescues, ends)]
     assert lengths[0] == 3 and max(lengths) == 3 and len(ends) == len(rescues)
-    assert sum(any(r["source"] == RESCUE for r in e["robots"]) for e in events) == sum(lengths)
+    assert sum(any(r["source"] == RESCUE for r in e["robots"]) for e in events) == sum(lengths) + len(rescues)
+    assert sim.summary()["missing_moves"] == sum(r.kind == RobotKind.PHYSICAL for r in sim.robots.values()) * 40
     assert sim.robots["a"].goals_reached >= 2 and sim.summary()["failed_moves"] == 0
     log, summary = tmp_path / "events.jsonl", tmp_path / "summary.json"
     log.write_text("".join(json.dumps(e) + "\n" for e in sim.pop_events()))

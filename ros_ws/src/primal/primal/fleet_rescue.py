@@ -212,12 +212,15 @@ class FleetRescuer:
         return Output(claim=Claim(step, self.claimed, reason, length, res.runtime_s))
 
     def _hand_back(self, step: int, robots: Sequence[RobotView], reason: str = "done") -> Output:
+        # Lifelong: the robots under rescue in this state take only rescue moves for the next step too (the sim
+        # applies the hand-back with it): they stay then, rather than that step waiting out its timeout.
+        stay = {r.robot_id: STAY for r in robots if self.lifelong and r.planner == RESCUE and r.robot_id in self.claimed}
         self.claimed, self.plan, self.t, self.applied = (), [], 0, False
         self._failed_at = step if reason == "failed" else None
         self._fleet_key = self._key(robots)
         self._goals = {r.robot_id: r.goal for r in robots}
         self._progress.restart(step, [r.cell for r in robots], [r.goal for r in robots])
-        return Output(claim=Claim(step, (), reason))
+        return Output(claim=Claim(step, (), reason), moves=stay)
 
     def _execute(self, step: int, robots: Sequence[RobotView]) -> Output:
         by_id = {r.robot_id: r for r in robots}

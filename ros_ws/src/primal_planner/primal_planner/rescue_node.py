@@ -63,7 +63,13 @@ class RescueNode(Node):
         self.create_subscription(FleetState, STATE_TOPIC, self.on_state, STATE_QOS)
         self.get_logger().info(
             f"rescue after {self.p['stall_steps']} steps without progress"
-            + (f" or from step {self.p['max_steps'] - self.p['cap_margin']}" if self.p["max_steps"] else "")
+            + (
+                f" to a robot's current goal (lifelong), for {self.p['stall_steps'] // 2} steps at a time"
+                if self.p["lifelong"]
+                else f" or from step {self.p['max_steps'] - self.p['cap_margin']}"
+                if self.p["max_steps"]
+                else ""
+            )
         )
 
     def on_map(self, msg: OccupancyGrid) -> None:

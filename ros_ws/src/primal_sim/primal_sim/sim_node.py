@@ -380,8 +380,7 @@ class SimNode(Node):
             f"rescue ({msg.reason}, decided on state {msg.step}): "
             + (f"{len(ids)} robots from step {self.sim.step + 1}" if ids else "robots handed back")
         )
-        if not self._step_unpublished:  # else the step's record may still be corrected (undo_move, confirm_move)
-            self._flush_events()
+        self._flush_events()
 
     def on_move(self, topic_robot_id: str, msg: GridMove) -> None:
         if self.done_reason is not None:
@@ -513,6 +512,8 @@ class SimNode(Node):
         self._published_at = time.perf_counter()
 
     def _flush_events(self) -> None:
+        if self._step_unpublished and self.done_reason is None:
+            return  # the step's record may still change (undo_move, confirm_move): it goes out with _end_step
         events = self.sim.pop_events()
         if self._events_file is not None and events:
             self._events_file.write("".join(json.dumps(e, separators=(",", ":")) + "\n" for e in events))
