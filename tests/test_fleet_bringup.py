@@ -122,6 +122,8 @@ def test_physical_robots_and_bad_scenes_fail_cleanly(ros_processes, tmp_path):
         (["--agents", "4", "--physical", "5"], "5 physical robots asked for, the scene has 4"),
         (["--agents", "99"], "99 agents asked for but the scenario holds"),
         (["--map", tmp_path / "none.map"], "none.map: no such file"),
+        (["--join", "robot_9:1,1:2,2:3,3@5"], "--join: several goals need a lifelong scene"),
+        (["--join", "robot_9:1,1@5"], "expected ID:X,Y:GX,GY[:GX,GY...]@STEP"),
     ]
     procs = [
         ros_processes.start([BRINGUP, "--map", MAP, "--scen", SCEN, *args], name="fleet_bringup") for args, _ in runs

@@ -214,7 +214,8 @@ class FleetRescuer:
     def _hand_back(self, step: int, robots: Sequence[RobotView], reason: str = "done") -> Output:
         # Lifelong: the robots under rescue in this state take only rescue moves for the next step too (the sim
         # applies the hand-back with it): they stay then, rather than that step waiting out its timeout.
-        stay = {r.robot_id: STAY for r in robots if self.lifelong and r.planner == RESCUE and r.robot_id in self.claimed}
+        mine = set(self.claimed) if self.lifelong else set()
+        stay = {r.robot_id: STAY for r in robots if r.planner == RESCUE and r.robot_id in mine}
         self.claimed, self.plan, self.t, self.applied = (), [], 0, False
         self._failed_at = step if reason == "failed" else None
         self._fleet_key = self._key(robots)
