@@ -60,3 +60,20 @@ def test_a_lifelong_scene_counts_every_arrival_the_log_records(ros_node, ros_exe
     assert f"{len(arrivals)} goals reached" in proc.stdout()
     events = [json.loads(line) for line in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
     assert [e["goals"] for e in events if e["event"] == "append_goals"] == [[{"x": 3, "y": 3}]]
+
+
+def test_a_physical_robot_and_the_rescue_in_a_lifelong_scene(ros_processes, tmp_path):
+    # robot_0 is an emulated physical robot behind its bridge; a joining robot brings its own errands.
+    write_map(tmp_path / "open-8.map", np.zeros((8, 8), dtype=bool))
+    (tmp_path / "tasks.json").write_text(json.dumps(TASKS))
+    args = ["--map", tmp_path / "open-8.map", "--tasks", tmp_path / "tasks.json", "--steps", str(STEPS)]
+    args += ["--physical", "1", "--rescue", "--stall-steps", "4", "--join", "robot_3:3,7:4,7:4,4@5"]
+    args += ["--fleet-planner", "--step-timeout", "10"]
+    proc, summary, steps = run_bringup(ros_processes, tmp_path / "out", args, 240.0)
+    robots = {r["robot_id"]: r for r in summary["robots"]}
+    assert robots["robot_0"]["kind"] == "physical" and robots["robot_0"]["goals_reached"] > 0
+    arrivals = [a["robot_id"] for e in steps for a in e["arrivals"]]
+    assert arrivals.count("robot_0") == robots["robot_0"]["goals_reached"]
+    assert summary["steps"] == STEPS and summary["rejected_moves"] == 0
+    events = [json.loads(line) for line in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
+    assert [e["goals"] for e in events if e["event"] == "append_goals"] == [[{"x": 4, "y": 4}]]
