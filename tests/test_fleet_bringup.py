@@ -56,6 +56,7 @@ def test_eight_robots_with_their_own_planner_process_reach_their_goals(ros_proce
     assert "started sim_node and 8 planner process(es) for 8 robots" in proc.stdout()
     assert f"solved after {summary['steps']} steps: 8/8 robots on goal" in proc.stdout()
     assert_all_on_goal(summary)
+    assert summary["supervision"] == {"deaths": [], "given_up": []}
     ref_steps, ref_summary = reference
     assert steps == ref_steps, "the nodes executed other steps than the core's run of the same scene"
     assert summary["robots"] == ref_summary["robots"]

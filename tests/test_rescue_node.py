@@ -211,6 +211,7 @@ def test_a_killed_rescue_planner_s_robots_go_back_to_their_planners(ros_node, ro
             events_path,
             "--rrd",
             tmp_path / "run.rrd",
+            "--no-respawn",  # the test restarts the rescue planner itself
         ],
         name="fleet_bringup",
     )

@@ -7,7 +7,10 @@
 sim_node, and one planner_node per robot (or one fleet_planner_node with
 ``fleet_planner:=true``), with the parameters fleet_bringup gives them
 (``primal_bringup.bringup.node_parameters``); the launch ends when the sim ends
-its episode.  Defaults are the nodes' own (``primal_ros.parameters``), as in
+its episode.  Planners, bridges and emulated AGVs that exit are restarted after
+``respawn_delay`` seconds (``respawn:=false``: not); the sim is not (a restarted
+sim must resume from its event log, which only ``fleet_bringup`` does), and its
+exit ends the launch.  Defaults are the nodes' own (``primal_ros.parameters``), as in
 primal_sim's config/sim.yaml and primal_planner's config/planner.yaml.
 """
 
@@ -26,6 +29,7 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from primal_bringup.supervisor import RespawnPolicy
 from primal_ros.parameters import RESCUE_PLANNER, SIM_NODE
 
 ARGUMENTS = {
@@ -54,6 +58,8 @@ ARGUMENTS = {
         str(SIM_NODE["rescue_timeout_s"].default),
         SIM_NODE["rescue_timeout_s"].description + ", seconds",
     ),
+    "respawn": ("true", "restart a planner, bridge or emulated AGV that exits (not the sim)"),
+    "respawn_delay": (str(RespawnPolicy().delay_s), "seconds before such a restart"),
 }
 
 
@@ -89,6 +95,7 @@ def _nodes(context):
         parameters=[nodes.pop("sim_node")],
         output="screen",
     )
+    respawn = arg["respawn"].lower() in ("true", "1")
     planners = [
         Node(
             package=node_executable(name)[0],
@@ -96,6 +103,8 @@ def _nodes(context):
             name=name,
             parameters=[params],
             output="screen",
+            respawn=respawn,
+            respawn_delay=float(arg["respawn_delay"]),
         )
         for name, params in nodes.items()
     ]

@@ -37,9 +37,11 @@ import tempfile
 import time
 
 from primal.errors import InputError
+from primal.files import write_atomic
 from primal.fleet import STEP_RESOLUTIONS, robots_from_scen, scen_robot_ids
 from primal.lifelong.tasks import read_tasks
 from primal.occupancy import load_map
+from primal_bringup.supervisor import EventLogTail, RespawnPolicy, Supervisor
 from primal_ros.interface import grid_cell
 from primal_ros.parameters import RESCUE_PLANNER, SIM_NODE
 
@@ -149,8 +151,7 @@ def node_parameters(
     for i, (rid, cell) in enumerate(robots[:physical]):
         nodes[f"emulated_agv_{rid}"] = {
             "robot_id": rid,
-            "start_x": (cell[0] + 0.5) * grid_map.resolution,
-            "start_y": (cell[1] + 0.5) * grid_map.resolution,
+            **agv_start(cell, grid_map.resolution),
             "max_speed": float(agv_speed),
             "latency_s": float(agv_latency_s),
             "seed": seed + i,
@@ -163,6 +164,11 @@ def node_parameters(
     if rescue:
         nodes[RESCUE_NODE] = {"stall_steps": stall_steps, "max_steps": max_steps, "seed": seed}
     return nodes
+
+
+def agv_start(cell: tuple[int, int], resolution: float) -> dict[str, float]:
+    """An emulated AGV's ``start_x``/``start_y`` parameters: the centre of its cell."""
+    return {"start_x": (cell[0] + 0.5) * resolution, "start_y": (cell[1] + 0.5) * resolution}
 
 
 # Node name prefix -> (package, executable); the rest are planner_<robot_id>.
@@ -294,6 +300,33 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"{timeout.description} (default {timeout.default:g})",
     )
     p.add_argument("--event-log", default="", metavar="OUT.jsonl", help="the sim's per-step event log")
+    respawn = RespawnPolicy()
+    p.add_argument(
+        "--no-respawn",
+        action="store_true",
+        help="fail fast: a planner, bridge or emulated robot that exits stops the scene (the sim's exit ends it)",
+    )
+    p.add_argument(
+        "--respawn-delay",
+        type=float,
+        default=respawn.delay_s,
+        metavar="S",
+        help=f"wait this long before restarting a child that exited (default {respawn.delay_s:g})",
+    )
+    p.add_argument(
+        "--max-restarts",
+        type=int,
+        default=respawn.max_restarts,
+        metavar="N",
+        help=f"restarts of one child within --restart-window before it is given up on (default {respawn.max_restarts})",
+    )
+    p.add_argument(
+        "--restart-window",
+        type=float,
+        default=respawn.window_s,
+        metavar="S",
+        help=f"the window --max-restarts counts in, seconds (default {respawn.window_s:g})",
+    )
     return p
 
 
@@ -359,13 +392,18 @@ def main(argv=None) -> int:
     if args.stall_steps < 1:
         say("error: --stall-steps must be >= 1")
         return 2
-    for name in ("agents", "max_steps", "physical", "steps"):
-        if getattr(args, name) < 0:
+    for name in ("agents", "max_steps", "physical", "steps", "respawn_delay", "max_restarts"):
+        if not getattr(args, name) >= 0:  # NaN too
             say(f"error: --{name.replace('_', '-')} must be >= 0")
             return 2
+    if not args.restart_window > 0:
+        say("error: --restart-window must be > 0")
+        return 2
 
     with tempfile.TemporaryDirectory(prefix="fleet_bringup-") as tmp:
         summary_path = os.path.abspath(args.summary) if args.summary else os.path.join(tmp, "summary.json")
+        # Always kept: deaths are placed on its steps, and a restarted sim resumes from it.
+        event_log = os.path.abspath(args.event_log) if args.event_log else os.path.join(tmp, "events.jsonl")
         try:
             nodes = node_parameters(
                 args.map,
@@ -377,7 +415,7 @@ def main(argv=None) -> int:
                 model_path=os.path.abspath(args.model) if args.model else "",
                 decision_mode=args.decision_mode,
                 summary_path=summary_path,
-                event_log_path=os.path.abspath(args.event_log) if args.event_log else "",
+                event_log_path=event_log,
                 step_timeout_s=args.step_timeout,
                 step_resolution=args.step_resolution,
                 wait_for_planners_s=args.wait_for_planners,
@@ -410,61 +448,102 @@ def main(argv=None) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda signum, frame: stop_signal.append(signum))
 
-        def start(exe: str, node_name: str, *params: str) -> subprocess.Popen:
+        def command(exe: str, node_name: str, *params: str) -> list[str]:
             cmd = [exe, "--ros-args", "-r", f"__node:={node_name}", "--params-file", params_file]
-            cmd += [a for p in params for a in ("-p", p)]
+            return cmd + [a for p in params for a in ("-p", p)]
+
+        def spawn(cmd: list[str]) -> subprocess.Popen:
             return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
 
-        procs = {}
-        if viz_exe:
-            # First, so that it records from state 0 on.
-            procs["fleet_viz"] = subprocess.Popen(
-                [viz_exe, "--rrd", os.path.abspath(args.rrd)], stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent
-            )
-        planners = {name: start(exes[name], name) for name in nodes if name != "sim_node"}
-        procs.update(planners)
-        procs["sim_node"] = sim = start(exes["sim_node"], "sim_node")
+        tail = EventLogTail(event_log)
+        resolution = load_map(args.map).resolution if args.physical else 1.0
+
+        def restart_command(name: str, cmd: list[str]) -> list[str]:
+            if name == "sim_node" and tail.started:
+                return [*cmd, "-p", f"resume_from:={event_log}"]
+            rid = nodes.get(name, {}).get("robot_id")
+            if name.startswith("emulated_agv_") and rid in tail.cells:
+                # A robot whose computer restarts is where it stopped, not back on its start.
+                return [
+                    *cmd,
+                    *(a for k, v in agv_start(tail.cells[rid], resolution).items() for a in ("-p", f"{k}:={v}")),
+                ]
+            return cmd
+
+        policy = None if args.no_respawn else RespawnPolicy(args.respawn_delay, args.max_restarts, args.restart_window)
+        sup = Supervisor(policy, spawn, tail, say, restart_command)
+        # fleet_viz is not supervised: a restarted recorder would start its recording over.
+        viz = {"fleet_viz": spawn([viz_exe, "--rrd", os.path.abspath(args.rrd)])} if viz_exe else {}
+
+        def every_child() -> dict[str, subprocess.Popen]:
+            return {**viz, **sup.procs()}
+
+        for name in nodes:
+            if name != "sim_node":
+                sup.start(name, command(exes[name], name))
+        sup.start("sim_node", command(exes["sim_node"], "sim_node"))
         agv_nodes = 2 * args.physical
         robots = len(nodes["fleet_planner_node"]["robot_ids"]) if args.fleet_planner else sum(map(is_planner, nodes))
         say(
-            f"started sim_node and {len(planners) - args.rescue - agv_nodes} planner process(es) "
+            f"started sim_node and {len(nodes) - 1 - args.rescue - agv_nodes} planner process(es) "
             f"for {robots} robots"
             + (" and the rescue planner" if args.rescue else "")
             + (f"; {args.physical} of them physical (emulated_agv + agv_bridge)" if args.physical else "")
         )
         joiner = _Joiner(joins) if joins else None
 
-        while sim.poll() is None:
+        sim_status = None
+        while sim_status is None:
             if joiner is not None:
                 for rid in joiner.poll():
-                    planners[f"planner_{rid}"] = procs[f"planner_{rid}"] = start(
-                        join_exe, f"planner_{rid}", f"robot_id:={rid}"
-                    )
+                    sup.start(f"planner_{rid}", command(join_exe, f"planner_{rid}", f"robot_id:={rid}"))
                     say(f"{rid} joined the fleet at step {joiner.step}; started its planner")
             if stop_signal:
                 say("interrupted: stopping the scene")
-                _stop(procs, first_wait_s=1.0)
+                _stop(every_child(), first_wait_s=1.0)
                 return 130
-            if RESCUE_NODE in planners and planners[RESCUE_NODE].poll() is not None:
-                # The sim does without it: its robots go back to their planners after rescue_timeout_s.
-                say(
-                    f"warning: {RESCUE_NODE} exited with status {planners.pop(RESCUE_NODE).returncode}; "
-                    "the scene goes on without it"
-                )
-            dead = [name for name, p in planners.items() if p.poll() is not None]
-            if dead:
-                say(f"error: {dead[0]} exited with status {planners[dead[0]].returncode}; stopping the scene")
-                _stop(procs)
-                return 1
+            for death in sup.poll():
+                name, status = death["process"], death["status"]
+                # Failing fast, the lines are as they always were; supervised, they say when.
+                exited = f"{name} exited with status {status}"
+                at = f"{exited} at step {death['step']}" if death["step"] is not None else exited
+                if name == "sim_node" and (status == 0 or policy is None):
+                    sim_status = status  # the episode ended (or, failing fast, the scene)
+                elif policy is None and name == RESCUE_NODE:
+                    # The sim does without it: its robots go back to their planners after rescue_timeout_s.
+                    say(f"warning: {exited}; the scene goes on without it")
+                elif policy is None:
+                    say(f"error: {exited}; stopping the scene")
+                    _stop(every_child())
+                    return 1
+                elif name == "sim_node" and (args.tasks or args.lifelong):
+                    say(f"error: {at}; a lifelong run cannot resume from its log: stopping the scene")
+                    _stop(every_child())
+                    return 1
+                elif n := sup.restart(name):
+                    how = " from its event log" if name == "sim_node" and tail.started else ""
+                    say(
+                        f"{at}; restarting it{how} in {policy.delay_s:g} s "
+                        f"(restart {n} of {policy.max_restarts} within {policy.window_s:g} s)"
+                    )
+                else:
+                    given_up = (
+                        f"{at} after {policy.max_restarts} restart(s) within {policy.window_s:g} s: giving up on it"
+                    )
+                    if name == "sim_node":
+                        say(f"error: {given_up}; stopping the scene")
+                        _stop(every_child())
+                        return 1
+                    say(f"warning: {given_up}; the scene goes on without it")
             if joiner is None:
                 time.sleep(POLL_S)
         if joiner is not None:
             joiner.close()
         if viz_exe:
             time.sleep(1.0)  # the last state on its way to the recorder
-        _stop(procs)
-        if sim.returncode != 0:
-            say(f"error: sim_node exited with status {sim.returncode}")
+        _stop(every_child())
+        if sim_status != 0:
+            say(f"error: sim_node exited with status {sim_status}")
             return 1
         try:
             with open(summary_path, encoding="utf-8") as f:
@@ -472,6 +551,10 @@ def main(argv=None) -> int:
         except (OSError, json.JSONDecodeError) as e:
             say(f"error: no summary from sim_node ({e})")
             return 1
+        summary["supervision"] = sup.close()
+        with write_atomic(summary_path) as tmp_summary, open(tmp_summary, "w", encoding="utf-8") as f:
+            json.dump(summary, f, indent=2)
+            f.write("\n")
         outcome = (
             f"lifelong run of {summary['steps']} steps: {summary['goals_reached']} goals reached, "
             f"throughput {summary['throughput']:.3f}"
@@ -480,6 +563,12 @@ def main(argv=None) -> int:
             f"{summary['on_goal']}/{summary['num_robots']} robots on goal"
         )
         say(outcome + (f"; summary {summary_path}" if args.summary else ""))
+        deaths = summary["supervision"]["deaths"]
+        if deaths:
+            say(
+                f"{len(deaths)} process exit(s), {sum(d['restarted'] for d in deaths)} restarted"
+                + (f"; given up on: {', '.join(sup.given_up)}" if sup.given_up else "")
+            )
         if args.rrd:
             say(f"Rerun recording {os.path.abspath(args.rrd)} (replay: rerun {args.rrd})")
         return 0

@@ -1,0 +1,139 @@
+"""fleet_bringup supervises its children: kill -9 of a planner, an AGV bridge, an emulated AGV or the sim
+mid-run, and the bring-up restarts it (the sim from its own event log); the fleet finishes, the summary
+records every death, and scripts/check_event_log.py passes the log.  A child out of restarts is given up
+on and the scene goes on without it; with ``--no-respawn`` a death stops the scene, as it always did.
+"""
+
+import psutil
+import pytest
+
+import fleet_helpers
+from fleet_helpers import DATA, executable, scene_args
+from primal_bringup.supervisor import EventLogTail
+from ros_helpers import clean_fastdds_shm, require_ros_env, wait_until
+from test_faults import checked_log, step_records
+
+BRINGUP = executable("primal_bringup", "fleet_bringup")
+MAP, SCEN = DATA / "sparse-20.map", DATA / "sparse-20.scen"
+AGENTS = 4
+# Loose: 2 shared cores, and a restarted planner loads torch and the model again.
+RUN_TIMEOUT_S = 300.0
+KILL_AT = 3
+
+
+@pytest.fixture(autouse=True)
+def _ros_env():
+    require_ros_env()
+    yield
+    clean_fastdds_shm()  # the killed processes' shared memory
+
+
+def scene(*extra, max_steps=256, step_timeout_s=1.0) -> list:
+    return [*scene_args(MAP, SCEN, AGENTS, max_steps, 0, "sample", step_timeout_s), *extra]
+
+
+def kill_at_step(proc, events_path, step: int, names: list[str]) -> int:
+    """SIGKILL the bring-up's children of these node names once the event log reached ``step``; the step."""
+    tail = EventLogTail(str(events_path))
+
+    def reached():
+        tail.poll()
+        return tail.step is not None and tail.step >= step
+
+    wait_until(reached, f"step {step} in the event log", processes=[proc], timeout=120)
+    children = psutil.Process(proc.pid).children()
+    victims = [next(c for c in children if f"__node:={name}" in c.cmdline()) for name in names]
+    for v in victims:
+        v.kill()
+    return tail.step
+
+
+def deaths(summary) -> dict[str, dict]:
+    return {d["process"]: d for d in summary["supervision"]["deaths"]}
+
+
+def test_killed_planner_bridge_and_emulated_agv_are_restarted_and_the_fleet_finishes(ros_processes, tmp_path):
+    victims = ["planner_robot_1", "agv_bridge_robot_0", "emulated_agv_robot_0"]
+    killed = []
+    proc, _, _ = fleet_helpers.run_bringup(
+        ros_processes,
+        tmp_path,
+        scene("--physical", "1"),
+        RUN_TIMEOUT_S,
+        while_running=lambda p: killed.append(kill_at_step(p, tmp_path / "events.jsonl", KILL_AT, victims)),
+    )
+    summary, events, _ = checked_log(tmp_path)
+    assert summary["solved"], summary
+    out = proc.stdout()
+    for name in victims:
+        assert f"{name} exited with status -9 at step" in out and f"restarted {name} (" in out, out
+        d = deaths(summary)[name]
+        assert d["status"] == -9 and d["restarted"] and d["step"] >= KILL_AT and d["downtime_s"] > 0, d
+    assert set(deaths(summary)) == set(victims) and summary["supervision"]["given_up"] == []
+    # Its planner down, robot_1 had no move for a while: it stayed where it was.
+    missing = [
+        r
+        for (k, rid), r in step_records(events).items()
+        if rid == "robot_1" and k > killed[0] and r["move"] == "missing"
+    ]
+    assert missing and all(r["from"] == r["to"] for r in missing), missing
+
+
+def test_a_killed_sim_resumes_from_its_event_log_and_no_step_runs_twice_or_is_lost(ros_processes, tmp_path):
+    proc, _, _ = fleet_helpers.run_bringup(
+        ros_processes,
+        tmp_path,
+        scene(),
+        RUN_TIMEOUT_S,
+        while_running=lambda p: kill_at_step(p, tmp_path / "events.jsonl", KILL_AT, ["sim_node"]),
+    )
+    summary, events, _ = checked_log(tmp_path)
+    assert summary["solved"], summary
+    assert "sim_node exited with status -9 at step" in proc.stdout()
+    assert "restarting it from its event log" in proc.stdout()
+    assert list(deaths(summary)) == ["sim_node"] and deaths(summary)["sim_node"]["restarted"]
+    steps = [e["step"] for e in events if e["event"] == "step"]
+    assert steps == list(range(1, summary["steps"] + 1)), steps
+    assert sum(e["event"] == "start" for e in events) == 2  # two runs, the second resumed
+
+
+def test_a_child_out_of_restarts_is_given_up_on_and_the_scene_goes_on(ros_processes, tmp_path):
+    killed = []
+    proc, summary, _ = fleet_helpers.run_bringup(
+        ros_processes,
+        tmp_path,
+        scene("--max-restarts", "0", max_steps=20, step_timeout_s=0.3),
+        RUN_TIMEOUT_S,
+        while_running=lambda p: killed.append(kill_at_step(p, tmp_path / "events.jsonl", 2, ["planner_robot_1"])),
+    )
+    assert "planner_robot_1 exited with status -9 at step" in proc.stdout()
+    assert "giving up on it; the scene goes on without it" in proc.stdout()
+    assert summary["supervision"]["given_up"] == ["planner_robot_1"]
+    assert not deaths(summary)["planner_robot_1"]["restarted"]
+    # From the step after the kill on, robot_1 never moved again: an obstacle where it stood.
+    _, events, _ = checked_log(tmp_path)
+    after = [r for (k, rid), r in step_records(events).items() if rid == "robot_1" and k > killed[0] + 1]
+    assert after and all(r["move"] == "missing" and r["from"] == r["to"] for r in after), after
+
+
+def test_no_respawn_stops_the_scene_when_a_planner_dies(ros_processes, tmp_path):
+    proc = ros_processes.start(
+        [BRINGUP, *scene("--no-respawn", "--event-log", tmp_path / "events.jsonl")], name="fleet_bringup"
+    )
+    kill_at_step(proc, tmp_path / "events.jsonl", 2, ["planner_robot_1"])
+    wait_until(lambda: proc.returncode is not None, "fleet_bringup to stop", timeout=60)
+    assert proc.returncode == 1, proc.describe()
+    assert "error: planner_robot_1 exited with status -9; stopping the scene" in proc.stdout()
+    assert "restart" not in proc.stdout()
+
+
+def test_bad_supervision_flags_are_one_line(ros_processes):
+    runs = [
+        (["--respawn-delay", "-1"], "error: --respawn-delay must be >= 0"),
+        (["--max-restarts", "-2"], "error: --max-restarts must be >= 0"),
+        (["--restart-window", "0"], "error: --restart-window must be > 0"),
+    ]
+    procs = [ros_processes.start([BRINGUP, *scene(*args)], name="fleet_bringup") for args, _ in runs]
+    for proc, (_, message) in zip(procs, runs):
+        wait_until(lambda proc=proc: proc.returncode is not None, "fleet_bringup to exit", timeout=30)
+        assert proc.returncode == 2 and proc.stdout().strip() == f"fleet_bringup: {message}", proc.describe()
