@@ -481,7 +481,7 @@ def main(argv=None) -> int:
         for name in nodes:
             if name != "sim_node":
                 sup.start(name, command(exes[name], name))
-        sup.start("sim_node", command(exes["sim_node"], "sim_node"))
+        sup.start("sim_node", command(exes["sim_node"], "sim_node"), finishes=True)
         agv_nodes = 2 * args.physical
         robots = len(nodes["fleet_planner_node"]["robot_ids"]) if args.fleet_planner else sum(map(is_planner, nodes))
         say(

@@ -65,6 +65,7 @@ class _Child:
     down: dict | None = None  # the record of its death, until it is restarted
     restart_at: float | None = None
     given_up: bool = False
+    finishes: bool = False
 
 
 class Supervisor:
@@ -93,8 +94,9 @@ class Supervisor:
         self.records: list[dict] = []
         self.given_up: list[str] = []
 
-    def start(self, name: str, cmd: list[str]) -> subprocess.Popen:
-        self._children[name] = _Child(cmd, self._spawn(cmd))
+    def start(self, name: str, cmd: list[str], finishes: bool = False) -> subprocess.Popen:
+        """Start a child; one that ``finishes`` ends its job with status 0 (no death, nothing recorded)."""
+        self._children[name] = _Child(cmd, self._spawn(cmd), finishes=finishes)
         return self._children[name].proc
 
     def procs(self) -> dict[str, subprocess.Popen]:
@@ -122,7 +124,8 @@ class Supervisor:
                     "downtime_s": None,
                     "restarted": False,
                 }
-                self.records.append(c.down)
+                if not (c.finishes and c.proc.returncode == 0):
+                    self.records.append(c.down)
                 exited.append(c.down)
         return exited
 
