@@ -12,8 +12,8 @@ goes on without it; without the sim it cannot, nor after a lifelong sim's
 death, which cannot resume); the summary gets the record (``supervision``).
 ``--no-respawn``: any death stops the scene.  With ``--physical K`` the
 scenario's first K robots are physical: each gets an ``emulated_agv`` (the
-stand-in robot) and an ``agv_bridge``.  ``--join`` adds robots through ``fleet/add_robot`` at a given step, each with its own
-planner.  ``--rrd`` runs ``fleet_viz`` headless into a recording, stopped
+stand-in robot) and an ``agv_bridge``.  ``--join`` adds robots through
+``fleet/add_robot`` at a given step, each with its own planner.  ``--rrd`` runs ``fleet_viz`` headless into a recording, stopped
 with SIGINT at the end so the file is complete.  ``--tasks T.json`` runs a
 lifelong scene of a task file's robots and goal sequences, ``--lifelong``
 one with goals drawn for the scenario's robots; ``--steps T`` is its length.  Ctrl-C
