@@ -1,25 +1,26 @@
 """``fleet_bringup``: a whole scene with one command, stopped cleanly.
 
 Starts ``sim_node`` and one ``planner_node`` process per robot (as on real
-robots), or one batched ``fleet_planner_node`` with ``--fleet-planner``, and with
-``--rescue`` the ``rescue_planner`` (LaCAM takes over when the policy stalls;
-should it die, the scene goes on: the sim hands its robots back after
-``--rescue-timeout``); waits for the sim to end its episode, then stops the planners.
-Every child but ``fleet_viz`` is supervised: one that exits is restarted after
-``--respawn-delay`` (the sim from its own event log, ``resume_from``), at most
-``--max-restarts`` times within ``--restart-window``, then given up on (the scene
-goes on without it; without the sim it cannot, nor after a lifelong sim's
-death, which cannot resume); the summary gets the record (``supervision``).
-``--no-respawn``: any death stops the scene.  With ``--physical K`` the
-scenario's first K robots are physical: each gets an ``emulated_agv`` (the
-stand-in robot) and an ``agv_bridge``.  ``--join`` adds robots through
-``fleet/add_robot`` at a given step, each with its own planner.  ``--rrd`` runs ``fleet_viz`` headless into a recording, stopped
-with SIGINT at the end so the file is complete.  ``--tasks T.json`` runs a
-lifelong scene of a task file's robots and goal sequences, ``--lifelong``
-one with goals drawn for the scenario's robots; ``--steps T`` is its length.  Ctrl-C
-(SIGINT) or SIGTERM stops every child (SIGINT, then SIGKILL after a grace
-period); children also get SIGTERM should this process die.  Exits 0 once
-the scene ran, solved or not; the summary is the sim's, with ``supervision`` added (``--summary``).
+robots), or one batched ``fleet_planner_node`` with ``--fleet-planner``, and
+with ``--rescue`` the ``rescue_planner`` (LaCAM takes over when the policy
+stalls; should it die, the scene goes on: the sim hands its robots back after
+``--rescue-timeout``); waits for the sim to end its episode, then stops the
+planners.  Every child but ``fleet_viz`` is supervised: one that exits is
+restarted after ``--respawn-delay`` (the sim from its own event log,
+``resume_from``), at most ``--max-restarts`` times within ``--restart-window``,
+then given up on (the scene goes on without it; without the sim it cannot, nor
+after a lifelong sim's death, which cannot resume); the summary gets the record
+(``supervision``).  ``--no-respawn``: any death stops the scene.  With
+``--physical K`` the scenario's first K robots are physical: each gets an
+``emulated_agv`` (the stand-in robot) and an ``agv_bridge``.  ``--join`` adds
+robots through ``fleet/add_robot`` at a given step, each with its own planner.
+``--rrd`` runs ``fleet_viz`` headless into a recording, stopped with SIGINT at
+the end so the file is complete.  ``--tasks T.json`` runs a lifelong scene of a
+task file's robots and goal sequences, ``--lifelong`` one with goals drawn for
+the scenario's robots; ``--steps T`` is its length.  Ctrl-C (SIGINT) or SIGTERM
+stops every child (SIGINT, then SIGKILL after a grace period); children also get
+SIGTERM should this process die.  Exits 0 once the scene ran, solved or not; the
+summary is the sim's, with ``supervision`` added (``--summary``).
 
     fleet_bringup --map maps/random-20-30.map --scen maps/random-20-30.scen --agents 8 --summary out.json
     fleet_bringup --map maps/random-20-30.map --tasks tasks.json --steps 128 --fleet-planner
