@@ -9,6 +9,9 @@ import pytest
 
 import fleet_helpers
 from fleet_helpers import DATA, executable, scene_args
+from primal.fleet import robots_from_scen
+from primal.movingai import write_scen
+from primal.occupancy import load_map
 from primal_bringup.supervisor import EventLogTail
 from ros_helpers import clean_fastdds_shm, require_ros_env, wait_until
 from test_faults import checked_log, step_records
@@ -18,7 +21,6 @@ MAP, SCEN = DATA / "sparse-20.map", DATA / "sparse-20.scen"
 AGENTS = 4
 # Loose: 2 shared cores, and a restarted planner loads torch and the model again.
 RUN_TIMEOUT_S = 300.0
-KILL_AT = 3
 
 
 @pytest.fixture(autouse=True)
@@ -32,15 +34,16 @@ def scene(*extra, max_steps=256, step_timeout_s=1.0) -> list:
     return [*scene_args(MAP, SCEN, AGENTS, max_steps, 0, "sample", step_timeout_s), *extra]
 
 
-def kill_at_step(proc, events_path, step: int, names: list[str]) -> int:
-    """SIGKILL the bring-up's children of these node names once the event log reached ``step``; the step."""
+def kill_when(proc, events_path, what: str, ready, names: list[str]) -> int:
+    """SIGKILL the bring-up's children of these node names once ``ready(tail)`` holds for the event log's
+    :class:`EventLogTail`; the step it had reached."""
     tail = EventLogTail(str(events_path))
 
     def reached():
         tail.poll()
-        return tail.step is not None and tail.step >= step
+        return tail.step is not None and ready(tail)
 
-    wait_until(reached, f"step {step} in the event log", processes=[proc], timeout=120)
+    wait_until(reached, what, processes=[proc], timeout=120)
     children = psutil.Process(proc.pid).children()
     victims = [next(c for c in children if f"__node:={name}" in c.cmdline()) for name in names]
     for v in victims:
@@ -48,28 +51,44 @@ def kill_at_step(proc, events_path, step: int, names: list[str]) -> int:
     return tail.step
 
 
+def kill_at_step(proc, events_path, step: int, names: list[str]) -> int:
+    return kill_when(proc, events_path, f"step {step} in the event log", lambda t: t.step >= step, names)
+
+
 def deaths(summary) -> dict[str, dict]:
     return {d["process"]: d for d in summary["supervision"]["deaths"]}
 
 
 def test_killed_planner_bridge_and_emulated_agv_are_restarted_and_the_fleet_finishes(ros_processes, tmp_path):
-    victims = ["planner_robot_1", "agv_bridge_robot_0", "emulated_agv_robot_0"]
+    """robot_1's planner is killed while the fleet moves; robot_0 (physical) loses its bridge and its emulated
+    AGV once on its goal: one that dies mid-move leaves its robot held, the sim's rule for an unconfirmed move
+    (docs/reliability.md)."""
+    # robot_0 is 3 cells from its goal, robot_1 about 24 from its: the fleet goes on long after robot_0 arrived.
+    grid = load_map(MAP).grid
+    r = robots_from_scen(SCEN, grid, 5)
+    scen = tmp_path / "scene.scen"
+    starts, goals = [r[2].cell, r[4].cell, r[0].cell, r[1].cell], [r[2].goal, r[3].goal, r[0].goal, r[1].goal]
+    write_scen(scen, MAP.name, grid, starts, goals)
+    goal = goals[0]
+    events = tmp_path / "events.jsonl"
+    agv = ["agv_bridge_robot_0", "emulated_agv_robot_0"]
     killed = []
-    proc, _, _ = fleet_helpers.run_bringup(
-        ros_processes,
-        tmp_path,
-        scene("--physical", "1"),
-        RUN_TIMEOUT_S,
-        while_running=lambda p: killed.append(kill_at_step(p, tmp_path / "events.jsonl", KILL_AT, victims)),
-    )
+
+    def kill(p):
+        killed.append(kill_at_step(p, events, 2, ["planner_robot_1"]))
+        kill_when(p, events, "robot_0 on its goal", lambda t: t.cells.get("robot_0") == goal, agv)
+
+    args = scene("--physical", "1")
+    args[args.index(SCEN)] = scen
+    proc, _, _ = fleet_helpers.run_bringup(ros_processes, tmp_path, args, RUN_TIMEOUT_S, while_running=kill)
     summary, events, _ = checked_log(tmp_path)
     assert summary["solved"], summary
     out = proc.stdout()
-    for name in victims:
+    for name in ["planner_robot_1", *agv]:
         assert f"{name} exited with status -9 at step" in out and f"restarted {name} (" in out, out
         d = deaths(summary)[name]
-        assert d["status"] == -9 and d["restarted"] and d["step"] >= KILL_AT and d["downtime_s"] > 0, d
-    assert set(deaths(summary)) == set(victims) and summary["supervision"]["given_up"] == []
+        assert d["status"] == -9 and d["restarted"] and d["step"] >= 2 and d["downtime_s"] > 0, d
+    assert len(summary["supervision"]["deaths"]) == 3 and summary["supervision"]["given_up"] == []
     # Its planner down, robot_1 had no move for a while: it stayed where it was.
     missing = [
         r
@@ -77,6 +96,9 @@ def test_killed_planner_bridge_and_emulated_agv_are_restarted_and_the_fleet_fini
         if rid == "robot_1" and k > killed[0] and r["move"] == "missing"
     ]
     assert missing and all(r["from"] == r["to"] for r in missing), missing
+    # Its bridge silent, robot_0 may have been held STALE: the restarted bridge released it.
+    marks = [e["event"] for e in events if e["event"] in ("hold", "release") and e["robot_id"] == "robot_0"]
+    assert not marks or marks[-1] == "release", marks
 
 
 def test_a_killed_sim_resumes_from_its_event_log_and_no_step_runs_twice_or_is_lost(ros_processes, tmp_path):
@@ -85,7 +107,7 @@ def test_a_killed_sim_resumes_from_its_event_log_and_no_step_runs_twice_or_is_lo
         tmp_path,
         scene(),
         RUN_TIMEOUT_S,
-        while_running=lambda p: kill_at_step(p, tmp_path / "events.jsonl", KILL_AT, ["sim_node"]),
+        while_running=lambda p: kill_at_step(p, tmp_path / "events.jsonl", 3, ["sim_node"]),
     )
     summary, events, _ = checked_log(tmp_path)
     assert summary["solved"], summary
