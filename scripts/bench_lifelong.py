@@ -25,8 +25,8 @@ from primal.lifelong import command
 from primal.lifelong.tasks import GoalSequences, read_tasks
 from primal.movingai import read_map
 
-# POGEMA benchmark, LMAPF, mean throughput over its instances: (RHCR, Follower).  Its warehouse is 33x46;
-# pogema-toolbox's generator makes 28x64 ones, so that row compares maps of one kind, not the same map.
+# POGEMA benchmark, LMAPF, mean throughput over its instances: (RHCR, Follower).  Its warehouse is the 33x46
+# wfi_warehouse (scripts/pogema_instances.py --maps); without that file the toolbox's 28x64 one is made instead.
 ANCHORS = {
     ("random", 32): (2.29, 1.80),
     ("random", 64): (3.82, 2.42),
@@ -34,6 +34,8 @@ ANCHORS = {
     ("mazes", 64): (2.59, 1.65),
     ("warehouse", 128): (3.49, 3.15),
     ("warehouse", 192): (1.57, 3.94),
+    ("cities", 128): (3.00, 2.82),
+    ("cities", 256): (5.13, 4.81),
 }
 
 

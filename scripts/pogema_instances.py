@@ -11,10 +11,17 @@ and ``warehouse`` (the toolbox's warehouse with wall width 10: starts on the sid
 Starts and goals come from a POGEMA environment reset with the instance's seed.  Each instance is
 ``KIND-AGENTS-SEED.map`` and ``.scen`` (MovingAI; x the column, y the row from the top).
 
-With ``--lifelong`` the environment is POGEMA's lifelong one and each instance is ``KIND-AGENTS-SEED.map``
+With ``--lifelong`` the environment is POGEMA's lifelong one and each instance is ``KIND-AGENTS-K.map``
 and ``.tasks.json`` (``primal lifelong --tasks``): every agent's start and the sequence of goals POGEMA's
 own per-agent generators hand out (``get_lifelong_targets_xy``), long enough for the episode, which is
-POGEMA's lifelong horizon for the kind (``--steps`` overrides it).
+POGEMA's lifelong horizon for the kind (``--steps`` overrides it).  As the POGEMA benchmark's lifelong
+runs: random and mazes instance K is map K (the generators above make the benchmark's validation maps
+exactly) under environment seed 0; warehouse instance K is seed K on one map.
+
+``--maps FILE.yaml`` takes named maps from a POGEMA maps file (name: map text, as MAPF-GPT's
+``eval_configs/*/maps.yaml``): ``wfi_warehouse`` (the benchmark's 33x46 warehouse) replaces the
+toolbox's for ``warehouse``, and ``cities`` takes the MovingAI city maps (64x64), each city's first
+map first.  Give it once per file (``--maps 03-warehouse.yaml --maps 04-movingai.yaml``).
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import yaml
 from pogema import GridConfig, pogema_v0
 from pogema_toolbox.generators.maze_generator import MazeGenerator, MazeRangeSettings
 from pogema_toolbox.generators.random_generator import MapRangeSettings, generate_map
@@ -34,17 +42,26 @@ MAZES = MazeRangeSettings(width_min=17, width_max=21, height_min=17, height_max=
 DEFAULT_CELLS = "random:16,random:32,random:64,mazes:16,mazes:32,mazes:64,warehouse:64,warehouse:128"
 LIFELONG_CELLS = "random:32,random:64,mazes:32,mazes:64,warehouse:128"
 MAX_SKIPPED = 50  # maps without a placement before a cell is given up (the warehouse's bays hold fewer than 192)
-LIFELONG_STEPS = {"random": 256, "mazes": 128, "warehouse": 256}  # the POGEMA benchmark's lifelong horizons
+LIFELONG_STEPS = {"random": 256, "mazes": 128, "warehouse": 256, "cities": 256}  # the benchmark's lifelong horizons
+NAMED = ("validation-", "wfi_warehouse")  # names in a maps file that are not MovingAI cities
 
 
-def make_map(kind: str, seed: int) -> str:
+def make_map(kind: str, seed: int, named: dict[str, str]) -> str:
+    if kind == "warehouse" and "wfi_warehouse" in named:
+        return named["wfi_warehouse"]
+    if kind == "cities":
+        # every city's first map, then every city's second...: the first instances span the cities
+        cities = sorted((n for n in named if not n.startswith(NAMED)), key=lambda n: (n.rsplit("_", 1)[1], n))
+        if seed >= len(cities):
+            raise SystemExit(f"pogema_instances: {len(cities)} city maps given (--maps), instance {seed} asked for")
+        return named[cities[seed]]
     if kind == "random":
         return generate_map(MapRangeSettings().sample(seed))
     if kind == "mazes":
         return MazeGenerator.generate_maze(**MAZES.sample(seed))
     if kind == "warehouse":
         return generate_wfi_warehouse(WarehouseConfig(wall_width=10))
-    raise SystemExit(f"pogema_instances: unknown map kind {kind!r} (random, mazes, warehouse)")
+    raise SystemExit(f"pogema_instances: unknown map kind {kind!r} (random, mazes, warehouse, cities with --maps)")
 
 
 def starts_and_goals(map_str: str, agents: int, seed: int, lifelong_steps: int | None = None):
@@ -105,7 +122,11 @@ def main() -> int:
     p.add_argument(
         "--instances", type=int, default=8, help="instances per cell (the first N seeds POGEMA can place the team on)"
     )
+    p.add_argument("--maps", action="append", default=[], help="a POGEMA maps file (name: map), for named maps")
     args = p.parse_args()
+    named: dict[str, str] = {}
+    for f in args.maps:
+        named.update(yaml.safe_load(Path(f).read_text()))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cells = args.cells or (LIFELONG_CELLS if args.lifelong else DEFAULT_CELLS)
@@ -116,7 +137,9 @@ def main() -> int:
         while made < args.instances:
             name = f"{kind}-{int(agents)}-{seed}"
             try:
-                obstacles, starts, goals = starts_and_goals(make_map(kind, seed), int(agents), seed, steps)
+                # the benchmark's lifelong runs: seed 0 on each random or maze map, seeds 0.. on the one warehouse
+                env_seed = 0 if steps and kind != "warehouse" else seed
+                obstacles, starts, goals = starts_and_goals(make_map(kind, seed, named), int(agents), env_seed, steps)
             except OverflowError:  # POGEMA found no placement for this many agents on this map
                 skipped.append(seed)
                 if len(skipped) >= MAX_SKIPPED:
