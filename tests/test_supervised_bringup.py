@@ -30,6 +30,9 @@ def _ros_env():
     clean_fastdds_shm()  # the killed processes' shared memory
 
 
+IN_FLIGHT_STEPS = 5  # steps a killed planner's last moves may trail the event log's step at the kill
+
+
 def scene(*extra, max_steps=256, step_timeout_s=1.0) -> list:
     return [*scene_args(MAP, SCEN, AGENTS, max_steps, 0, "sample", step_timeout_s), *extra]
 
@@ -132,10 +135,15 @@ def test_a_child_out_of_restarts_is_given_up_on_and_the_scene_goes_on(ros_proces
     assert "giving up on it; the scene goes on without it" in proc.stdout()
     assert summary["supervision"]["given_up"] == ["planner_robot_1"]
     assert not deaths(summary)["planner_robot_1"]["restarted"]
-    # From the step after the kill on, robot_1 never moved again: an obstacle where it stood.
+    # After its last move robot_1 never moved again: an obstacle where it stood.  The kill was timed on the
+    # event log, which trails the sim, and moves the planner sent before it died still count: its last
+    # move is a few steps past the step the log showed (2 on a quiet machine).
     _, events, _ = checked_log(tmp_path)
-    after = [r for (k, rid), r in step_records(events).items() if rid == "robot_1" and k > killed[0] + 1]
-    assert after and all(r["move"] == "missing" and r["from"] == r["to"] for r in after), after
+    records = sorted((k, r) for (k, rid), r in step_records(events).items() if rid == "robot_1")
+    last_move = max((k for k, r in records if r["move"] != "missing"), default=0)
+    assert last_move <= killed[0] + IN_FLIGHT_STEPS, records
+    after = [r for k, r in records if k > last_move]
+    assert len(after) >= 10 and all(r["move"] == "missing" and r["from"] == r["to"] for r in after), records
 
 
 def test_no_respawn_stops_the_scene_when_a_planner_dies(ros_processes, tmp_path):
