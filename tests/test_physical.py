@@ -147,3 +147,66 @@ def test_a_restarted_sim_takes_the_fleet_from_the_end_of_its_event_log(tmp_path)
         ("p", (2, 0), (3, 0), RobotKind.PHYSICAL),
         ("a", (0, 0), (0, 0), 0),
     ]
+
+
+def test_a_held_robot_is_placed_on_the_cell_its_restarted_bridge_reports_if_free_and_next_to_it(tmp_path):
+    """Its bridge died mid-move: the move was undone, yet the robot arrived. Replay and resume agree."""
+    import json
+
+    from primal.errors import InputError
+    from primal.eventlog import replay
+    from primal.fleet_resume import fleet_at_end
+
+    sim = _sim()
+    sim.submit_move("p", 1, EAST)
+    sim.advance()
+    sim.undo_move("p", "no arrival report")
+    assert sim.robots["p"].cell == (1, 0) and sim.robots["p"].held == RobotStatus.STALLED
+    with pytest.raises(InputError, match=r"^p: reported cell \(3, 0\) is not \(1, 0\) or next to it"):
+        sim.relocate("p", (3, 0))
+    with pytest.raises(InputError, match=r"^p: reported cell \(0, 0\) is a's"):
+        sim.relocate("p", (0, 0))
+    with pytest.raises(InputError, match=r"^p: reported cell \(5, 0\) is outside"):
+        sim.relocate("p", (5, 0))
+    with pytest.raises(InputError, match=r"^a: only a robot held"):
+        sim.relocate("a", (1, 0))
+    assert sim.robots["p"].cell == (1, 0) and sim.robots["p"].held == RobotStatus.STALLED
+    sim.relocate("p", (2, 0), "its bridge reports it on (2, 0)")
+    p = sim.robots["p"]
+    assert (p.cell, p.held, p.status) == ((2, 0), None, RobotStatus.STALLED)  # the undone move still failed
+    # The cell it left is free now and the one it is on is not: a's move east goes through, p's next too.
+    sim.submit_move("p", 2, EAST)
+    sim.submit_move("a", 2, EAST)
+    sim.advance()
+    assert sim.robots["p"].cell == (3, 0) and sim.robots["a"].cell == (1, 0)
+    events = sim.pop_events()
+    relocate = next(e for e in events if e["event"] == "relocate")
+    assert relocate == {
+        "event": "relocate",
+        "step": 1,
+        "robot_id": "p",
+        "from": {"x": 1, "y": 0},
+        "to": {"x": 2, "y": 0},
+        "reason": "its bridge reports it on (2, 0)",
+    }
+    assert [e["event"] for e in events].index("release") > [e["event"] for e in events].index("relocate")
+    log = tmp_path / "events.jsonl"
+    log.write_text("".join(json.dumps(e) + "\n" for e in events))
+    assert replay(log).ok, replay(log).violations
+    assert [(r.robot_id, r.cell) for r in fleet_at_end(log)[1]] == [("p", (3, 0)), ("a", (1, 0))]
+    # A log that relocates a robot onto another's cell breaks the invariant.
+    bad = dict(relocate, to={"x": 0, "y": 0})
+    log.write_text("".join(json.dumps(bad if e is relocate else e) + "\n" for e in events))
+    assert any("share (0, 0)" in v for v in replay(log).violations)
+
+
+def test_the_summary_names_robots_whose_moves_were_missing():
+    sim = _sim()
+    for step in range(1, 4):
+        if step != 2:
+            sim.submit_move("p", step, STAY)
+        sim.advance()  # "a" never sends a move
+    assert sim.summary()["silent_robots"] == [
+        {"robot_id": "a", "missing_moves": 3, "first_missing_step": 1, "last_missing_step": 3, "never_answered": True},
+        {"robot_id": "p", "missing_moves": 1, "first_missing_step": 2, "last_missing_step": 2, "never_answered": False},
+    ]

@@ -26,8 +26,9 @@ from .grid import DELTAS, NUM_ACTIONS, STAY, Cell
 # The version of the event records.  Each run's ``start`` event carries it; logs written before it was
 # recorded have none and read as version 1 (the same records).  Version 2 adds lifelong runs: ``lifelong``
 # in ``start``, ``arrivals`` in each ``step``, ``append_goals`` events; its one-shot logs read as version 1's.
-SCHEMA = 2
-KNOWN_SCHEMAS = (1, 2)
+# Version 3 adds ``relocate`` events (a held physical robot placed on the cell its bridge reports).
+SCHEMA = 3
+KNOWN_SCHEMAS = (1, 2, 3)
 
 
 def check_schema(start: Mapping, where: str) -> int:
@@ -227,6 +228,15 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
                 stranded = {rid for rid, (x, y) in robots.items() if not (0 <= x < w and 0 <= y < h) or grid[y, x]}
                 if stranded - set(e["lost"]):
                     bad(f"{where}: the new map strands {sorted(stranded - set(e['lost']))}, not listed lost")
+            elif kind == "relocate":
+                rid, was, cell = e["robot_id"], _cell(e["from"]), _cell(e["to"])
+                if robots.get(rid) != was:
+                    bad(f"{where}: {rid} relocated from {was}, the log left it on {robots.get(rid)}")
+                others = {r: c for r, c in robots.items() if r != rid}
+                report.violations += [
+                    f"{where}: relocation: {v}" for v in step_violations(grid, {rid: was, **others}, {rid: cell, **others})
+                ]
+                robots[rid] = cell
             elif kind == "rejected_move":
                 report.rejected_moves += 1
                 run_rejected += 1

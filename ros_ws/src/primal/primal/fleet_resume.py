@@ -46,6 +46,9 @@ def fleet_at_end(path) -> tuple[int, list[RobotSpec]]:
             elif kind == "set_goal":
                 r = robots[e["robot_id"]]
                 robots[r.robot_id] = RobotSpec(r.robot_id, r.cell, parse_cell(e["goal"], where), r.kind)
+            elif kind == "relocate":
+                r = robots[e["robot_id"]]
+                robots[r.robot_id] = RobotSpec(r.robot_id, parse_cell(e["to"], where), r.goal, r.kind)
             elif kind == "step":
                 step = int(e["step"])
                 for rec in e["robots"]:

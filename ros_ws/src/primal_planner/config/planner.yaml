@@ -7,3 +7,4 @@
     decision_mode: ""     # greedy or sample; empty: the model's metadata, else greedy
     seed: 0               # seed of sampled decisions (drawn per robot and step, so every planner agrees)
     torch_threads: 1      # torch CPU threads; 0: torch's default
+    map_request_s: 5.0    # no map on the latched topic this long after start: ask fleet/get_map, and again as often; 0: never

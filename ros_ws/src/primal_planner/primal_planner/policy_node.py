@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Collection
 
 from nav_msgs.msg import OccupancyGrid
+from nav_msgs.srv import GetMap
 from rclpy.node import Node
 
 from primal.errors import InputError
@@ -13,6 +14,7 @@ from primal.policy.fleet_decider import Decision, FleetDecider
 from primal_msgs.msg import FleetState, GridMove
 from primal_ros.interface import (
     FRAME_ID,
+    GET_MAP_SERVICE,
     MAP_QOS,
     MAP_TOPIC,
     MOVE_PUB_EVENTS,
@@ -60,6 +62,13 @@ class PolicyPlannerNode(Node):
         self._outbox_timer.cancel()
         self.create_subscription(OccupancyGrid, MAP_TOPIC, self.on_map, MAP_QOS)
         self.create_subscription(FleetState, STATE_TOPIC, self.on_state, STATE_QOS)
+        # A latched map can still fail to arrive (measured: 1 planner in 32); without one the planner is
+        # silent and its robot only ever stays, so it asks the sim again.
+        self._map_client = self.create_client(GetMap, GET_MAP_SERVICE)
+        self._map_request = None  # the GetMap call under way
+        self._map_waited = 0.0
+        if self.p["map_request_s"]:
+            self._map_timer = self.create_timer(self.p["map_request_s"], self._request_map)
 
     def _load_runner(self):
         import torch
@@ -118,12 +127,35 @@ class PolicyPlannerNode(Node):
         if not self._outbox:
             self._outbox_timer.cancel()
 
-    def on_map(self, msg: OccupancyGrid) -> None:
+    def _request_map(self) -> None:
+        self._map_waited += self.p["map_request_s"]
+        if self.decider.has_map:
+            self._map_timer.cancel()
+            return
+        if self._map_request is not None:
+            # An answer that did not come in a whole period is not coming (the sim died or restarted).
+            self._map_client.remove_pending_request(self._map_request)
+        waited = f"no map on {self.resolve_topic_name(MAP_TOPIC)} after {self._map_waited:.0f} s"
+        if not self._map_client.service_is_ready():
+            self._map_request = None
+            self.get_logger().error(f"{waited}, and no {GET_MAP_SERVICE} to ask: no moves until a map comes")
+            return
+        self.get_logger().warning(f"{waited}: asking {GET_MAP_SERVICE}")
+        self._map_request = self._map_client.call_async(GetMap.Request())
+        self._map_request.add_done_callback(self._on_map_answer)
+
+    def _on_map_answer(self, future) -> None:
+        if future is self._map_request:
+            self._map_request = None
+        if future.result() is not None:
+            self.on_map(future.result().map, GET_MAP_SERVICE)
+
+    def on_map(self, msg: OccupancyGrid, source: str = MAP_TOPIC) -> None:
         grid = received_map(self, msg)
         if grid is None:
             return
         if self.decider.set_map(grid):
-            self.get_logger().info(f"map {grid.shape[1]}x{grid.shape[0]}")
+            self.get_logger().info(f"map {grid.shape[1]}x{grid.shape[0]} from {source}")
         if self._pending is not None:
             pending, self._pending = self._pending, None
             self.on_state(pending)

@@ -11,7 +11,9 @@ namespace, and remaps apply:
 - ``<robot_id>/command`` (GridMove, sim -> bridge), ``<robot_id>/report`` (RobotState, bridge -> sim):
   physical robots, same QoS.
 - ``fleet/rescue`` (primal_msgs/FleetRescue, rescue planner -> sim): reliable, volatile, depth 10.
-- services ``fleet/add_robot``, ``fleet/remove_robot``, ``fleet/set_goal``, ``fleet/load_map``.
+- services ``fleet/add_robot``, ``fleet/remove_robot``, ``fleet/set_goal``, ``fleet/load_map``, and
+  ``fleet/get_map`` (nav_msgs/GetMap, as Nav2's map_server serves it): the map again, for a planner that
+  missed the latched one.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ REMOVE_ROBOT_SERVICE = "fleet/remove_robot"
 SET_GOAL_SERVICE = "fleet/set_goal"
 LOAD_MAP_SERVICE = "fleet/load_map"
 APPEND_GOALS_SERVICE = "fleet/append_goals"
+GET_MAP_SERVICE = "fleet/get_map"
 FRAME_ID = "map"
 
 MAP_QOS = QoSProfile(

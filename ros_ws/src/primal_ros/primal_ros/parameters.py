@@ -172,6 +172,12 @@ POLICY = {
     # One thread: on a shared CPU torch's thread pool costs more than it brings (measured: 2 threads are
     # 2-5x slower on 2 busy cores), and per-robot processes must not fight each other.
     "torch_threads": Param(1, "torch CPU threads; 0: torch's default", low=0),
+    "map_request_s": Param(
+        5.0,
+        "with no map on the latched map topic this long after start, ask the sim for it on fleet/get_map, "
+        "again as often until one comes; 0: never ask",
+        **_NON_NEGATIVE,
+    ),
 }
 PLANNER_NODE = {
     "robot_id": Param("", "the robot this planner decides for (required)"),

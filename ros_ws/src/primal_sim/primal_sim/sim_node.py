@@ -1,6 +1,7 @@
 """``sim_node``: the fleet authority on a grid map, a ROS adapter over :class:`primal.fleet.FleetSim`.
 
-Publishes ``map`` (transient local: at start and after each ``fleet/load_map``)
+Publishes ``map`` (transient local: at start and after each ``fleet/load_map``; and serves it on
+``fleet/get_map`` to a planner that missed it)
 and ``fleet/state`` after every executed step (step 0: the starting cells); takes each robot's moves on
 ``<robot_id>/move``; serves ``fleet/add_robot``, ``fleet/remove_robot`` and
 ``fleet/set_goal``, and ``fleet/load_map`` (a new map mid-run: :meth:`SimNode.on_load_map`); takes the
@@ -52,6 +53,7 @@ import time
 import numpy as np
 import rclpy.logging
 from nav_msgs.msg import OccupancyGrid
+from nav_msgs.srv import GetMap
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -78,6 +80,7 @@ from primal_ros.interface import (
     ADD_ROBOT_SERVICE,
     APPEND_GOALS_SERVICE,
     FRAME_ID,
+    GET_MAP_SERVICE,
     LOAD_MAP_SERVICE,
     MAP_QOS,
     MAP_TOPIC,
@@ -197,9 +200,8 @@ class SimNode(Node):
         self.create_service(SetGoal, SET_GOAL_SERVICE, self.on_set_goal)
         self.create_service(LoadMap, LOAD_MAP_SERVICE, self.on_load_map)
         self.create_service(AppendGoals, APPEND_GOALS_SERVICE, self.on_append_goals)
-        self.map_pub.publish(
-            grid_to_map_msg(grid_map.grid, grid_map.resolution, grid_map.origin, self.get_clock().now().to_msg())
-        )
+        self.create_service(GetMap, GET_MAP_SERVICE, self.on_get_map)
+        self._publish_map(grid_map)
         h, w = grid_map.grid.shape
         self.get_logger().info(f"map {p['map_path']} ({w}x{h}), {len(specs)} robots, seed {p['seed']}")
         if self.sim.lifelong is not None:
@@ -301,16 +303,24 @@ class SimNode(Node):
             self._apply_report(robot_id, msg)
 
     def _apply_report(self, robot_id: str, msg: RobotState) -> None:
-        """A report between moves: hold the robot on a bad one, release it on a good one on its cell."""
-        cell = self.sim.robots[robot_id].cell
+        """A report between moves: hold the robot on a bad one, release it on a good one on its cell.  A held
+        robot reported fine on a cell next to its own (a bridge restarted after its robot made a move the sim
+        undid) is placed there, if that cell is free, and released."""
+        robot = self.sim.robots[robot_id]
+        cell, reported = robot.cell, cell_of(msg.cell)
         if msg.status in (RobotStatus.LOST, RobotStatus.STALE, RobotStatus.STALLED):
             self.sim.hold(robot_id, msg.status, "reported by its bridge")
-        elif cell_of(msg.cell) != cell:
-            self.sim.hold(
-                robot_id, RobotStatus.LOST, f"its bridge reports cell {cell_of(msg.cell)}, the fleet has {cell}"
-            )
-        else:
+        elif reported == cell:
             self.sim.release(robot_id)
+        elif robot.held is None:
+            self.sim.hold(robot_id, RobotStatus.LOST, f"its bridge reports cell {reported}, the fleet has {cell}")
+        else:
+            try:
+                self.sim.relocate(robot_id, reported, f"its bridge reports it on {reported}")
+            except InputError as e:
+                self.sim.hold(robot_id, RobotStatus.LOST, f"not placed on the reported cell: {e.what}")
+                return
+            self.get_logger().warning(f"{robot_id}: its bridge reports it on {reported}: placed there and released")
 
     def _check_physical(self, now: float) -> bool:
         """Settle the physical robots' moves of the last step; True once none is under way."""
@@ -542,6 +552,14 @@ class SimNode(Node):
             _write_json_atomic(self.params["summary_path"], summary)
         # After Ctrl-C the context is gone and the node's logger cannot reach rosout; the console still works.
         logger = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(self.get_name())
+        silent = summary["silent_robots"]
+        for r in silent[:REPORTED_PER_TICK]:
+            logger.warning(
+                f"{r['robot_id']}: no move in {r['missing_moves']} steps (steps {r['first_missing_step']}-"
+                f"{r['last_missing_step']})" + (": its planner never answered" if r["never_answered"] else "")
+            )
+        if len(silent) > REPORTED_PER_TICK:
+            logger.warning(f"and {len(silent) - REPORTED_PER_TICK} more robots with missing moves (see the summary)")
         logger.info(
             f"episode ended ({reason}) after {summary['steps']} steps: "
             + (
@@ -615,6 +633,19 @@ class SimNode(Node):
             ),
         )
 
+    def _publish_map(self, grid_map) -> None:
+        self._map_msg = grid_to_map_msg(
+            grid_map.grid, grid_map.resolution, grid_map.origin, self.get_clock().now().to_msg()
+        )
+        self.map_pub.publish(self._map_msg)
+
+    def on_get_map(self, request: GetMap.Request, response: GetMap.Response):
+        """The map once more, for a planner that missed the latched one (DDS lost it, or it joined while
+        discovery was still settling); the planner asks after its ``map_request_s``."""
+        response.map = self._map_msg
+        self.get_logger().info(f"sent the map on {GET_MAP_SERVICE} (a node missed the latched one)")
+        return response
+
     def on_load_map(self, request: LoadMap.Request, response: LoadMap.Response):
         """Replace the map mid-run: load ``map_url`` (as ``map_path``), republish ``map``, and hold the robots
         it strands LOST where they are (:meth:`primal.fleet.FleetSim.set_map`).
@@ -631,9 +662,7 @@ class SimNode(Node):
         def load():
             grid_map = load_map(request.map_url, self.params["resolution"])
             lost = self.sim.set_map(grid_map.grid, request.map_url)
-            self.map_pub.publish(
-                grid_to_map_msg(grid_map.grid, grid_map.resolution, grid_map.origin, self.get_clock().now().to_msg())
-            )
+            self._publish_map(grid_map)
             for rid, reason in lost.items():
                 self.get_logger().warning(f"{rid} is lost: {reason}; held where it is")
 

@@ -127,6 +127,8 @@ class Robot:
     moves: int = 0  # executed moves
     failed_moves: int = 0
     missing_moves: int = 0  # steps it was expected to move for and sent nothing
+    first_missing_step: int | None = None  # the first and last of those steps (None: none)
+    last_missing_step: int | None = None
     reached_goal_step: int | None = None  # on its goal since this step (None: not on it)
     # A physical robot whose bridge confirms each move (see FleetSim.undo_move); no robot may enter its cell
     # in the step it may be leaving it, so an unconfirmed move can be undone.

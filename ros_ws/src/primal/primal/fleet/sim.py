@@ -442,6 +442,9 @@ class FleetSim:
                 status = "accepted"
             elif rid in expected:
                 robot.missing_moves += 1
+                if robot.first_missing_step is None:
+                    robot.first_missing_step = self.step
+                robot.last_missing_step = self.step
                 status = "missing"
             else:
                 status = "joining"
@@ -648,6 +651,41 @@ class FleetSim:
             {"event": "release", "step": self.step, "robot_id": robot_id, "cell": cell_dict(robot.cell)}
         )
 
+    def relocate(self, robot_id: str, cell, reason: str = "") -> None:
+        """A held robot is on ``cell`` after all (its restarted bridge found it where an undone move took it):
+        take that as the truth, between two steps, and release it.  ``cell`` must be the held cell or one next
+        to it, free on the map and of every other robot, so no robot jumps and none shares a cell; a robot a new
+        map strands stays held.  Raises InputError naming the robot otherwise (it stays held).  A ``relocate``
+        event records it (replay moves the robot there too)."""
+        robot = self._robot(robot_id)
+        cell = self._check_cell(cell, robot_id, "reported cell")
+        was = robot.cell
+        if robot.held is None or robot_id in self._map_lost:
+            raise InputError(robot_id, "only a robot held stalled, lost or stale is relocated")
+        if abs(cell[0] - was[0]) + abs(cell[1] - was[1]) > 1:
+            raise InputError(robot_id, f"reported cell {cell} is not {was} or next to it")
+        other = next((r.robot_id for r in self.robots.values() if r.cell == cell and r is not robot), None)
+        if other is not None:
+            raise InputError(robot_id, f"reported cell {cell} is {other}'s")
+        if cell != was:
+            self.world.move_back(self._ids.index(robot_id), cell)
+            robot.cell = cell
+            # An undo_move later in this step must not put it back where it no longer is.
+            self._last_step[robot_id] = ExecutedMove(cell, STAY)
+            if robot.cell != robot.goal:
+                robot.steps_on_goal, robot.reached_goal_step = 0, None
+            self._events.append(
+                {
+                    "event": "relocate",
+                    "step": self.step,
+                    "robot_id": robot_id,
+                    "from": cell_dict(was),
+                    "to": cell_dict(cell),
+                    "reason": reason,
+                }
+            )
+        self.release(robot_id)
+
     def confirm_move(self, robot_id: str) -> None:
         """The robot's move of the last step happened (its bridge reports it on the cell).  In lifelong mode its
         arrival, if it stands on its goal, counts now, in that step's record: call it before the step's events
@@ -735,6 +773,21 @@ class FleetSim:
             policy, total = policy + p, total + t
         return policy / total if total else 1.0
 
+    def silent_robots(self) -> list[dict]:
+        """Robots whose move was missing in some step (their planner silent, dead or without a map), most
+        missing first: how many steps, the first and last, and whether their planner never answered at all."""
+        silent = [r for r in (self.robots[rid] for rid in self._ids) if r.missing_moves]
+        return [
+            {
+                "robot_id": r.robot_id,
+                "missing_moves": r.missing_moves,
+                "first_missing_step": r.first_missing_step,
+                "last_missing_step": r.last_missing_step,
+                "never_answered": r.missing_moves == r.decided_steps,
+            }
+            for r in sorted(silent, key=lambda r: -r.missing_moves)
+        ]
+
     def summary(self, **extra) -> dict:
         """The episode summary: solved, steps, the robots' final cells and goals, and counters."""
         robots = []
@@ -767,6 +820,7 @@ class FleetSim:
             "failed_moves": sum(r["failed_moves"] for r in robots),
             "missing_moves": sum(r["missing_moves"] for r in robots),
             "rejected_moves": self.rejected_moves,
+            "silent_robots": self.silent_robots(),
             "rescues": list(self.rescues),
             "rescue_timeouts": self.rescue_timeouts,
             "policy_step_share": self.policy_step_share(),
