@@ -233,9 +233,8 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
                 if robots.get(rid) != was:
                     bad(f"{where}: {rid} relocated from {was}, the log left it on {robots.get(rid)}")
                 others = {r: c for r, c in robots.items() if r != rid}
-                report.violations += [
-                    f"{where}: relocation: {v}" for v in step_violations(grid, {rid: was, **others}, {rid: cell, **others})
-                ]
+                moved = step_violations(grid, {rid: was, **others}, {rid: cell, **others})
+                report.violations += [f"{where}: relocation: {v}" for v in moved]
                 robots[rid] = cell
             elif kind == "rejected_move":
                 report.rejected_moves += 1
