@@ -46,7 +46,7 @@ def start_sim(ros_processes, tmp_path, agents, *params):
     return ros_processes.start(args, name="sim_node")
 
 
-def start_planner(ros_processes, rid):
+def start_planner(ros_processes, rid, *ros_args):
     return ros_processes.start(
         [
             PLANNER,
@@ -57,6 +57,7 @@ def start_planner(ros_processes, rid):
             f"robot_id:={rid}",
             "-p",
             "decision_mode:=sample",
+            *ros_args,
         ],
         name=f"planner_{rid}",
     )
@@ -126,6 +127,45 @@ def test_a_killed_planners_robot_stays_an_obstacle_and_a_restarted_one_finishes(
             for r in e["robots"]:
                 if r["robot_id"] == "robot_1" and r["move"] == "missing":
                     assert [o for o in e["robots"] if o["to"] == r["from"] and o is not r] == []
+
+
+def test_a_planner_that_missed_the_latched_map_asks_for_it_and_the_summary_names_a_silent_robot(
+    ros_processes, tmp_path
+):
+    """robot_1's planner hears nothing on ``map`` (remapped away): it asks fleet/get_map and its robot
+    finishes.  robot_2 has no planner at all (it starts on its goal, so the fleet still solves)."""
+    robots = {"robot_0": ([2, 2], [6, 2]), "robot_1": ([2, 10], [6, 10]), "robot_2": ([15, 15], [15, 15])}
+    fleet = {"robots": [{"robot_id": r, "cell": c, "goal": g} for r, (c, g) in robots.items()]}
+    (tmp_path / "fleet.yaml").write_text(json.dumps(fleet))  # JSON is YAML
+    params = (
+        f"map_path:={MAP}",
+        f"fleet_path:={tmp_path / 'fleet.yaml'}",
+        f"summary_path:={tmp_path / 'summary.json'}",
+        f"event_log_path:={tmp_path / 'events.jsonl'}",
+        "step_timeout_s:=0.3",
+        "wait_for_planners_s:=20.0",
+        "max_steps:=100",
+    )
+    sim = ros_processes.start([SIM_NODE, "--ros-args", *[a for p in params for a in ("-p", p)]], name="sim_node")
+    start_planner(ros_processes, "robot_0")
+    deaf = start_planner(ros_processes, "robot_1", "-r", "map:=unheard_map", "-p", "map_request_s:=1.0")
+    wait_until(lambda: sim.returncode is not None, "the sim to finish", processes=[deaf], timeout=180)
+    assert "map 20x20 from fleet/get_map" in deaf.stderr(), deaf.describe()
+    assert "no map on /unheard_map after 1 s: asking fleet/get_map" in deaf.stderr()
+    summary, _ = read_run(tmp_path)
+    assert summary["solved"], summary
+    silent = {r["robot_id"]: r for r in summary["silent_robots"]}
+    steps = summary["steps"]
+    assert silent["robot_2"] == {
+        "robot_id": "robot_2",
+        "missing_moves": steps,
+        "first_missing_step": 1,
+        "last_missing_step": steps,
+        "never_answered": True,
+    }
+    assert not silent.get("robot_1", {}).get("never_answered")
+    assert "step 1: gave up waiting for the planners of robot_2 after 20.0 s (wait_for_planners_s)" in sim.stderr()
+    assert f"robot_2: no move in {steps} steps (steps 1-{steps}): its planner never answered" in sim.stderr()
 
 
 def test_robots_added_removed_and_goals_changed_at_runtime_all_finish(ros_node, ros_executor, ros_processes, tmp_path):

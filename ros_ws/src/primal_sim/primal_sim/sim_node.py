@@ -454,7 +454,14 @@ class SimNode(Node):
             names = ", ".join(waiting[:REPORTED_PER_TICK]) + (
                 f" and {len(waiting) - REPORTED_PER_TICK} more" if len(waiting) > REPORTED_PER_TICK else ""
             )
-            self.get_logger().warning(f"step {self.sim.step + 1}: no move from {names}; they stay")
+            if waiting and self.sim.step == self._first_step:
+                # Said once: from here on each step waits out step_timeout_s for them.
+                self.get_logger().warning(
+                    f"step {self.sim.step + 1}: gave up waiting for the planners of {names} after "
+                    f"{self.params['wait_for_planners_s']} s (wait_for_planners_s); they stay until those answer"
+                )
+            elif waiting:
+                self.get_logger().warning(f"step {self.sim.step + 1}: no move from {names}; they stay")
         if silent:
             silent_s = now - self._rescue_heard_at
             ids = self.sim.hand_back_rescue("timeout", silent_s)
