@@ -101,6 +101,38 @@ def test_killed_planner_bridge_and_emulated_agv_are_restarted_and_the_fleet_fini
     assert not marks or marks[-1] == "release", marks
 
 
+def test_a_bridge_killed_mid_move_leaves_its_robot_held_until_the_restarted_bridge_places_it(
+    ros_node, ros_executor, ros_processes, tmp_path
+):
+    """robot_0's bridge dies while its AGV drives between two cells: the sim undoes the unconfirmed move and
+    holds robot_0 stalled where it was; the restarted bridge finds the AGV on the cell it went on to, and the
+    sim places robot_0 there and releases it (docs/reliability.md)."""
+    from geometry_msgs.msg import PoseStamped
+
+    poses = []
+    ros_node.create_subscription(PoseStamped, "robot_0/pose", lambda m: poses.append(m.pose.position), 10)
+
+    def between_cells() -> bool:
+        # More than 0.3 of a cell off every cell centre (1 m cells): the AGV is carrying out a command.
+        return bool(poses) and max(abs(v % 1.0 - 0.5) for v in (poses[-1].x, poses[-1].y)) > 0.3
+
+    def kill(p):
+        wait_until(between_cells, "robot_0 between two cells", executor=ros_executor, processes=[p], timeout=120)
+        next(c for c in psutil.Process(p.pid).children() if "__node:=agv_bridge_robot_0" in c.cmdline()).kill()
+
+    args = [*scene_args(MAP, SCEN, 2, 256, 0, "sample", 1.0), "--physical", "1"]  # robot_0: 8 cells to go
+    proc, _, _ = fleet_helpers.run_bringup(ros_processes, tmp_path, args, RUN_TIMEOUT_S, while_running=kill)
+    summary, events, _ = checked_log(tmp_path)
+    assert summary["solved"], summary
+    assert deaths(summary)["agv_bridge_robot_0"]["restarted"], summary["supervision"]
+    marks = [e for e in events if e["event"] in ("hold", "release", "relocate") and e["robot_id"] == "robot_0"]
+    relocated = [e for e in marks if e["event"] == "relocate"]
+    assert len(relocated) == 1 and marks[-1]["event"] == "release", marks
+    held = next(e for e in marks if e["event"] == "hold")
+    assert held["status"] == "stalled" and relocated[0]["from"] == held["cell"], marks
+    assert "robot_0: its bridge reports it on" in proc.stdout() + proc.stderr()
+
+
 def test_a_killed_sim_resumes_from_its_event_log_and_no_step_runs_twice_or_is_lost(ros_processes, tmp_path):
     proc, _, _ = fleet_helpers.run_bringup(
         ros_processes,
