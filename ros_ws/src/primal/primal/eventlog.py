@@ -120,6 +120,12 @@ def _cell(d) -> Cell:
     return (int(d["x"]), int(d["y"]))
 
 
+def _with_map(grid: np.ndarray | None, where: str) -> np.ndarray:
+    if grid is None:
+        raise InputError(where, "no map: the log has no start event with a map (pass one)")
+    return grid
+
+
 def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayReport:
     """Re-run the fleet of a sim event log from its events, checking every step; and the summary, when given.
 
@@ -233,15 +239,14 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
                 if robots.get(rid) != was:
                     bad(f"{where}: {rid} relocated from {was}, the log left it on {robots.get(rid)}")
                 others = {r: c for r, c in robots.items() if r != rid}
-                moved = step_violations(grid, {rid: was, **others}, {rid: cell, **others})
+                moved = step_violations(_with_map(grid, where), {rid: was, **others}, {rid: cell, **others})
                 report.violations += [f"{where}: relocation: {v}" for v in moved]
                 robots[rid] = cell
             elif kind == "rejected_move":
                 report.rejected_moves += 1
                 run_rejected += 1
             elif kind == "step":
-                if grid is None:
-                    raise InputError(where, "no map: the log has no start event with a map (pass one)")
+                grid = _with_map(grid, where)
                 if e["step"] != step + 1:
                     bad(f"{where}: step {e['step']} follows step {step}")
                 step = int(e["step"])
