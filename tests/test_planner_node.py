@@ -203,3 +203,16 @@ def test_planner_without_a_robot_id_or_model_exits_with_one_line(ros_processes, 
         (["-p", "robot_id:=r0", "-p", f"model_path:={tmp_path / 'none.safetensors'}"], "model file not found"),
     ]
     assert_each_fails_in_one_line(ros_processes, [PLANNER_NODE, "--ros-args"], runs, "planner_node")
+
+
+def test_a_planner_with_no_map_and_no_sim_to_ask_says_so(ros_processes, model):
+    proc = ros_processes.start(
+        [PLANNER_NODE, "--ros-args", "-p", "robot_id:=r0", "-p", f"model_path:={model}", "-p", "map_request_s:=0.5"],
+        name="planner_node",
+    )
+    wait_until(
+        lambda: "no map on /map after 1 s, and no fleet/get_map to ask: no moves until a map comes" in proc.stderr(),
+        "the planner to say it has no map",
+        processes=[proc],
+        timeout=60,
+    )

@@ -135,7 +135,7 @@ class PolicyPlannerNode(Node):
         if self._map_request is not None:
             # An answer that did not come in a whole period is not coming (the sim died or restarted).
             self._map_client.remove_pending_request(self._map_request)
-        waited = f"no map on {self.resolve_topic_name(MAP_TOPIC)} after {self._map_waited:.0f} s"
+        waited = f"no map on {self.resolve_topic_name(MAP_TOPIC)} after {self._map_waited:g} s"
         if not self._map_client.service_is_ready():
             self._map_request = None
             self.get_logger().error(f"{waited}, and no {GET_MAP_SERVICE} to ask: no moves until a map comes")
