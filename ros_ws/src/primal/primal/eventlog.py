@@ -26,8 +26,9 @@ from .grid import DELTAS, NUM_ACTIONS, STAY, Cell
 # The version of the event records.  Each run's ``start`` event carries it; logs written before it was
 # recorded have none and read as version 1 (the same records).  Version 2 adds lifelong runs: ``lifelong``
 # in ``start``, ``arrivals`` in each ``step``, ``append_goals`` events; its one-shot logs read as version 1's.
-SCHEMA = 2
-KNOWN_SCHEMAS = (1, 2)
+# Version 3 adds ``relocate`` events (a held physical robot placed on the cell its bridge reports).
+SCHEMA = 3
+KNOWN_SCHEMAS = (1, 2, 3)
 
 
 def check_schema(start: Mapping, where: str) -> int:
@@ -117,6 +118,12 @@ class ReplayReport:
 
 def _cell(d) -> Cell:
     return (int(d["x"]), int(d["y"]))
+
+
+def _with_map(grid: np.ndarray | None, where: str) -> np.ndarray:
+    if grid is None:
+        raise InputError(where, "no map: the log has no start event with a map (pass one)")
+    return grid
 
 
 def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayReport:
@@ -227,12 +234,19 @@ def replay(path, summary_path=None, grid: np.ndarray | None = None) -> ReplayRep
                 stranded = {rid for rid, (x, y) in robots.items() if not (0 <= x < w and 0 <= y < h) or grid[y, x]}
                 if stranded - set(e["lost"]):
                     bad(f"{where}: the new map strands {sorted(stranded - set(e['lost']))}, not listed lost")
+            elif kind == "relocate":
+                rid, was, cell = e["robot_id"], _cell(e["from"]), _cell(e["to"])
+                if robots.get(rid) != was:
+                    bad(f"{where}: {rid} relocated from {was}, the log left it on {robots.get(rid)}")
+                others = {r: c for r, c in robots.items() if r != rid}
+                moved = step_violations(_with_map(grid, where), {rid: was, **others}, {rid: cell, **others})
+                report.violations += [f"{where}: relocation: {v}" for v in moved]
+                robots[rid] = cell
             elif kind == "rejected_move":
                 report.rejected_moves += 1
                 run_rejected += 1
             elif kind == "step":
-                if grid is None:
-                    raise InputError(where, "no map: the log has no start event with a map (pass one)")
+                grid = _with_map(grid, where)
                 if e["step"] != step + 1:
                     bad(f"{where}: step {e['step']} follows step {step}")
                 step = int(e["step"])
