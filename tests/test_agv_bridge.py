@@ -247,6 +247,8 @@ def test_velocity_commands_drive_an_emulated_agv_onto_the_next_cells(ros_node, r
                 "physical_robots:=v",
                 "-p",
                 "step_timeout_s:=30.0",
+                "-p",
+                f"summary_path:={tmp_path / 'summary.json'}",
             ],
             name="sim_node",
         ),
@@ -279,13 +281,15 @@ def test_velocity_commands_drive_an_emulated_agv_onto_the_next_cells(ros_node, r
     move_pub = ros_node.create_publisher(GridMove, "v/move", MOVE_QOS)
     wait_for_subscribers(move_pub, executor=ros_executor, processes=procs, timeout=30)
     wait_until(lambda: 0 in states, "state 0", executor=ros_executor, processes=procs, timeout=30)
-    for step, x in ((1, 2), (2, 3)):
-        move_pub.publish(GridMove(robot_id="v", step=step, action=EAST, source="test"))
-        # Step 2 solves the scene: the sim may exit before its last state reaches this node.
-        alive = procs if step == 1 else procs[1:]
-        wait_until(
-            lambda step=step: step in states, f"state {step}", executor=ros_executor, processes=alive, timeout=30
-        )
-        (v,) = states[step].robots
-        assert (v.cell.x, v.cell.y, v.last_move_failed) == (x, 1, False), v
-    wait_until(lambda: procs[0].returncode is not None, "the sim to end (solved)", timeout=15)
+    move_pub.publish(GridMove(robot_id="v", step=1, action=EAST, source="test"))
+    wait_until(lambda: 1 in states, "state 1", executor=ros_executor, processes=procs, timeout=30)
+    (v,) = states[1].robots
+    assert (v.cell.x, v.cell.y, v.last_move_failed) == (2, 1, False), v
+    # Step 2 solves the scene: the sim may exit before its last state reaches this node, so the cell it
+    # ended on is read from its summary.
+    move_pub.publish(GridMove(robot_id="v", step=2, action=EAST, source="test"))
+    wait_until(lambda: procs[0].returncode is not None, "the sim to end (solved)", executor=ros_executor, timeout=30)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["solved"] and summary["steps"] == 2, summary
+    (v,) = summary["robots"]
+    assert (v["cell"]["x"], v["cell"]["y"]) == (3, 1), v
