@@ -96,13 +96,15 @@ def test_a_killed_planners_robot_stays_an_obstacle_and_a_restarted_one_finishes(
     ros_processes.stop(planners["robot_1"], grace_s=0.0)
     killed_at = max(states)
     wait_until(
-        lambda: max(states) >= killed_at + 6,
-        "6 steps without robot_1's planner",
+        lambda: max(states) >= killed_at + 8,
+        "8 steps without robot_1's planner",
         executor=ros_executor,
         processes=[sim],
         timeout=60,
     )
-    held = {cells(states[k])["robot_1"] for k in range(killed_at + 1, max(states) + 1)}
+    # The moves it sent before it died may still be executed: this node's view of the steps can trail the
+    # sim's on a loaded machine, so robot_1 is judged from two steps after the kill on.
+    held = {cells(states[k])["robot_1"] for k in range(killed_at + 2, max(states) + 1)}
     assert len(held) == 1, f"robot_1 moved without a planner: {held}"
     others_moved = any(
         cells(states[k])[r] != cells(states[killed_at])[r]
