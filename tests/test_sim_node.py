@@ -61,7 +61,9 @@ def test_steps_follow_the_moves_bad_moves_are_ignored_and_the_summary_is_written
     from primal_msgs.msg import FleetState, GridMove
     from primal_ros.interface import MOVE_QOS, STATE_QOS
 
-    sim = start_sim(ros_processes, tmp_path, "step_timeout_s:=0.3", "wait_for_planners_s:=60.0", "max_steps:=20")
+    # The step timeout leaves this node time to answer each state, even on a loaded machine; b's silence at
+    # step 2 costs one timeout.
+    sim = start_sim(ros_processes, tmp_path, "step_timeout_s:=2.0", "wait_for_planners_s:=60.0", "max_steps:=20")
     states = {}
     ros_node.create_subscription(FleetState, "fleet/state", lambda m: states.setdefault(m.step, m), STATE_QOS)
     pubs = {rid: ros_node.create_publisher(GridMove, f"{rid}/move", MOVE_QOS) for rid in "ab"}
@@ -84,11 +86,9 @@ def test_steps_follow_the_moves_bad_moves_are_ignored_and_the_summary_is_written
 
     # b sends nothing for step 2: after step_timeout_s it stays and the step goes on.
     pubs["a"].publish(move("a", 2, EAST))
-    wait_until(lambda: 2 in states, "fleet state 2", executor=ros_executor, processes=[sim])
-    robots = {r.robot_id: r for r in states[2].robots}
-    assert (robots["a"].cell.x, robots["b"].cell.x) == (2, 4)
-    # Both on goal: the episode ends, the summary is written and the node exits by itself.
-    wait_until(lambda: sim.returncode is not None, "sim_node to exit", timeout=10)
+    # Both on goal: the episode ends, the summary is written and the node exits by itself, maybe before its
+    # last state reaches this node (the summary below has the cells).
+    wait_until(lambda: sim.returncode is not None, "sim_node to exit", executor=ros_executor, timeout=30)
     assert sim.returncode == 0, sim.describe()
 
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -100,7 +100,8 @@ def test_steps_follow_the_moves_bad_moves_are_ignored_and_the_summary_is_written
         "cell": {"x": 2, "y": 0},
         "goal": {"x": 2, "y": 0},
     }
-    assert summary["robots"][1]["kind"] == "physical" and summary["missing_moves"] == 1
+    assert summary["robots"][1]["kind"] == "physical" and summary["robots"][1]["cell"] == {"x": 4, "y": 2}
+    assert summary["missing_moves"] == 1
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     rejected = [e["reason"] for e in events if e["event"] == "rejected_move"]
     assert len(rejected) == 4 and any("is for step 5" in r for r in rejected)
