@@ -163,6 +163,9 @@ def run_node(make_node, name: str, args=None) -> int:
     import rclpy
     from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+
+    RCLError = rclpy_implementation.RCLError
 
     from primal.errors import InputError
 
@@ -188,6 +191,11 @@ def run_node(make_node, name: str, args=None) -> int:
         rc = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # A signal's shutdown can invalidate the context inside the executor's wait, before rclpy turns it
+        # into ExternalShutdownException: that is a clean stop too.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             on_exit = getattr(node, "on_exit", None)
