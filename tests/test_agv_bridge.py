@@ -11,7 +11,7 @@ from fleet_helpers import DATA, executable
 from primal.fleet import RobotStatus
 from primal.grid import EAST
 from primal.movingai import write_map
-from ros_helpers import require_ros_env, wait_for_publishers, wait_for_subscribers, wait_until
+from ros_helpers import require_ros_env, robot_states, wait_for_publishers, wait_for_subscribers, wait_until
 
 BRIDGE = executable("primal_sim", "agv_bridge")
 AGV = executable("primal_sim", "emulated_agv")
@@ -164,7 +164,7 @@ def test_sim_holds_a_stalled_emulated_agv_in_its_last_confirmed_cell(ros_node, r
         wait_until(
             lambda step=step: step in states, f"state {step}", executor=ros_executor, processes=procs, timeout=30
         )
-        (p,) = states[step].robots
+        (p,) = robot_states(states[step])
         assert (p.kind, p.cell.x, p.cell.y, p.status, p.last_move_failed) == (1, 1, 1, RobotStatus.STALLED, True)
     ros_processes.stop(procs[0])
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
@@ -283,7 +283,7 @@ def test_velocity_commands_drive_an_emulated_agv_onto_the_next_cells(ros_node, r
     wait_until(lambda: 0 in states, "state 0", executor=ros_executor, processes=procs, timeout=30)
     move_pub.publish(GridMove(robot_id="v", step=1, action=EAST, source="test"))
     wait_until(lambda: 1 in states, "state 1", executor=ros_executor, processes=procs, timeout=30)
-    (v,) = states[1].robots
+    (v,) = robot_states(states[1])
     assert (v.cell.x, v.cell.y, v.last_move_failed) == (2, 1, False), v
     # Step 2 solves the scene: the sim may exit before its last state reaches this node, so the cell it
     # ended on is read from its summary.

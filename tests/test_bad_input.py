@@ -49,7 +49,7 @@ def test_sim_node_survives_a_flood_of_hostile_moves_and_its_log_replays(
     ros_node, ros_executor, ros_processes, tmp_path
 ):
     require_ros_env()
-    from primal_msgs.msg import FleetState, GridCell, GridMove
+    from primal_msgs.msg import FleetMoves, FleetState, GridCell, GridMove
     from primal_msgs.srv import AddRobot, SetGoal
     from primal_ros.interface import MOVE_QOS, STATE_QOS
 
@@ -88,7 +88,8 @@ def test_sim_node_survives_a_flood_of_hostile_moves_and_its_log_replays(
         FleetState, "fleet/state", lambda m: latest.__setitem__(0, max(latest[0], m.step)), STATE_QOS
     )
     pubs = {rid: ros_node.create_publisher(GridMove, f"{rid}/move", MOVE_QOS) for rid in "ab"}
-    for pub in pubs.values():
+    batch_pub = ros_node.create_publisher(FleetMoves, "fleet/moves", MOVE_QOS)
+    for pub in [*pubs.values(), batch_pub]:
         wait_for_subscribers(pub, processes=[sim])
 
     def call(srv_type, name, **fields):
@@ -108,7 +109,12 @@ def test_sim_node_survives_a_flood_of_hostile_moves_and_its_log_replays(
     while sim.returncode is None and sent < 6000 and time.monotonic() - t0 < 5.0:
         topic = "ab"[sent % 2]
         step = latest[0] + 1
-        kind = rng.integers(6)
+        kind = rng.integers(8)
+        if kind >= 6:  # batched: arrays that disagree in length, or a ghost beside the topic's robot
+            ids, actions = ([topic, "ghost"], [int(rng.integers(5))] * (2 if kind == 7 else 3))
+            batch_pub.publish(FleetMoves(robot_ids=ids, step=step, actions=actions, source="flood"))
+            sent += 1
+            continue
         rid, action = topic, int(rng.integers(5))
         if kind == 0:
             rid = "b" if topic == "a" else "a"  # names another robot than its topic's
@@ -159,8 +165,9 @@ def test_planner_node_ignores_bad_maps_in_one_line_and_keeps_planning(ros_node, 
     require_ros_env()
     from nav_msgs.msg import OccupancyGrid
 
-    from primal_msgs.msg import FleetState, GridCell, GridMove, RobotState
-    from primal_ros.interface import MAP_QOS, MOVE_QOS, STATE_QOS
+    from primal.fleet import RobotView
+    from primal_msgs.msg import FleetState, GridMove
+    from primal_ros.interface import MAP_QOS, MOVE_QOS, STATE_QOS, fleet_state_msg
 
     model = write_tiny_model(tmp_path / "tiny.safetensors")
     proc = ros_processes.start(
@@ -191,12 +198,7 @@ def test_planner_node_ignores_bad_maps_in_one_line_and_keeps_planning(ros_node, 
         assert reason in line, (reason, line)
 
     def state(step, cell):
-        state_pub.publish(
-            FleetState(
-                step=step,
-                robots=[RobotState(robot_id="r0", cell=GridCell(x=cell[0], y=cell[1]), goal=GridCell(x=0, y=0))],
-            )
-        )
+        state_pub.publish(fleet_state_msg(step, [RobotView("r0", cell, (0, 0))]))
 
     state(0, (8, 8))  # no map yet: held until one comes
     map_pub.publish(_map())

@@ -31,7 +31,7 @@ from fleet_helpers import DATA, executable
 from primal.fleet import RobotStatus
 from primal.movingai import write_map
 from primal.occupancy import load_map
-from ros_helpers import call_service, clean_fastdds_shm, require_ros_env, wait_for_publishers, wait_until
+from ros_helpers import call_service, clean_fastdds_shm, require_ros_env, robot_states, wait_for_publishers, wait_until
 from test_fleet_robustness import cells, start_sim, watch_states
 
 PLANNER = executable("primal_planner", "planner_node")
@@ -136,7 +136,7 @@ def test_a_map_that_shrinks_mid_run_holds_the_robots_it_strands_lost_and_the_oth
         assert len(moves) == 1 and len({m[:2] for m in moves} | {m[2:] for m in moves}) == 1, (rid, moves)
     final = {r["robot_id"]: r for r in summary["robots"]}
     assert all(final[rid]["status"] == "lost" for rid in change["lost"])
-    assert all(r.status == RobotStatus.LOST for r in states[max(states)].robots if r.robot_id in change["lost"])
+    assert all(r.status == RobotStatus.LOST for r in robot_states(states[max(states)]) if r.robot_id in change["lost"])
     assert final["robot_3"]["on_goal"] and final["robot_4"]["on_goal"], summary
     print(
         f"\nmap change at step {change['step']}, sim killed and resumed at {resumed['step']}: "
@@ -169,8 +169,10 @@ def test_dropped_late_and_doubled_moves_stay_still_and_no_move_runs_twice(
         str(relay_log),
     )
     remaps = [a for rid in robots for a in ("-r", f"{rid}/move:={rid}/move_raw")]
+    # Per-robot moves, which the relay's per-robot link carries (a FleetMoves would bypass it).
     planner = ros_processes.start(
-        [FLEET_PLANNER, "--ros-args", "-p", f"robot_ids:=[{', '.join(robots)}]", *remaps], name="fleet_planner"
+        [FLEET_PLANNER, "--ros-args", "-p", f"robot_ids:=[{', '.join(robots)}]", "-p", "batched_moves:=false", *remaps],
+        name="fleet_planner",
     )
     wait_until(lambda: sim.returncode is not None, "the sim to finish", timeout=120, processes=[relay, planner])
     assert sim.returncode == 0, sim.describe()
@@ -297,7 +299,9 @@ def test_kill_9_of_any_node_in_a_loop_of_runs_leaves_the_rest_consistent_and_eac
         assert summary["solved"], summary
         assert [e["event"] for e in events].count("start") == (2 if victim == "sim_node" else 1)
         for k, msg in states.items():
-            assert len(set(cells(msg).values())) == len(msg.robots), f"run {run}, state {k}: two robots on a cell"
+            assert len(set(cells(msg).values())) == len(robot_states(msg)), (
+                f"run {run}, state {k}: two robots on a cell"
+            )
         if victim != "sim_node":  # its robots stayed while it was down, and the rest went on
             records = step_records(events)
             down = [

@@ -10,7 +10,14 @@ from fleet_helpers import DATA, executable
 from primal.fleet import RobotStatus
 from primal.grid import EAST
 from primal.movingai import write_map
-from ros_helpers import require_ros_env, wait_for_publishers, wait_for_service, wait_for_subscribers, wait_until
+from ros_helpers import (
+    require_ros_env,
+    robot_states,
+    wait_for_publishers,
+    wait_for_service,
+    wait_for_subscribers,
+    wait_until,
+)
 
 SIM_NODE = executable("primal_sim", "sim_node")
 PLANNER = executable("primal_planner", "planner_node")
@@ -73,7 +80,7 @@ def watch_states(ros_node):
 
 
 def cells(msg):
-    return {r.robot_id: (r.cell.x, r.cell.y) for r in msg.robots}
+    return {r.robot_id: (r.cell.x, r.cell.y) for r in robot_states(msg)}
 
 
 def read_run(tmp_path):
@@ -111,7 +118,7 @@ def test_a_killed_planners_robot_stays_an_obstacle_and_a_restarted_one_finishes(
         for k in range(killed_at + 1, max(states) + 1)
         for r in ("robot_0", "robot_2", "robot_3")
     )
-    assert others_moved or all(r.cell == r.goal for r in states[killed_at].robots if r.robot_id != "robot_1")
+    assert others_moved or all(r.cell == r.goal for r in robot_states(states[killed_at]) if r.robot_id != "robot_1")
     start_planner(ros_processes, "robot_1")
     wait_until(lambda: sim.returncode is not None, "the sim to finish", timeout=120)
     summary, events = read_run(tmp_path)
@@ -258,7 +265,7 @@ def test_physical_robots_whose_pose_or_bridge_goes_silent_are_held_stale(
     )
 
     def status(rid):
-        return next(r.status for r in states[max(states)].robots if r.robot_id == rid)
+        return next(r.status for r in robot_states(states[max(states)]) if r.robot_id == rid)
 
     # Until a bridge has a pose it reports STALE too: wait for both to be fine first.
     wait_until(
@@ -282,7 +289,7 @@ def test_physical_robots_whose_pose_or_bridge_goes_silent_are_held_stale(
         pub.publish(GridMove(robot_id=rid, step=k + 1, action=EAST, source="test"))
     wait_until(lambda: k + 1 in states, f"state {k + 1}", executor=ros_executor, processes=[sim])
     assert cells(states[k + 1]) == {"d": (0, 0), "s": (0, 3)}
-    assert all(r.status == RobotStatus.STALE and r.last_move_failed for r in states[k + 1].robots)
+    assert all(r.status == RobotStatus.STALE and r.last_move_failed for r in robot_states(states[k + 1]))
 
 
 def test_a_restarted_sim_resumes_from_its_event_log_and_nothing_moves_meanwhile(

@@ -52,6 +52,7 @@ ACTIONS = {  # step -> robot -> action (1 N, 2 E, 3 S, 4 W)
     2: {"agv_1": 2, "sim_a": 1, "sim_b": 0},
     3: {"agv_1": 2, "sim_a": 1, "sim_b": 1},
 }
+BATCHED_STEP = 2  # its moves come batched, the others' one message per robot
 DELTA = {0: (0, 0), 1: (0, 1), 2: (1, 0), 3: (0, -1), 4: (-1, 0)}
 
 
@@ -230,8 +231,9 @@ def test_fleet_viz_node_records_the_published_fleet(ros_env, ros_node, ros_execu
     from builtin_interfaces.msg import Time
     from nav_msgs.msg import OccupancyGrid
 
-    from primal_msgs.msg import FleetState, GridCell, GridMove, RobotState
-    from primal_ros.interface import MAP_QOS, MOVE_QOS, STATE_QOS, grid_to_map_msg
+    from primal.fleet import RobotView
+    from primal_msgs.msg import FleetMoves, FleetState, GridMove
+    from primal_ros.interface import MAP_QOS, MOVE_QOS, STATE_QOS, fleet_moves_msg, fleet_state_msg, grid_to_map_msg
 
     rrd = tmp_path / "fleet.rrd"
     exe = Path(get_package_prefix("primal_sim")) / "lib" / "primal_sim" / "fleet_viz"
@@ -240,7 +242,9 @@ def test_fleet_viz_node_records_the_published_fleet(ros_env, ros_node, ros_execu
     map_pub = ros_node.create_publisher(OccupancyGrid, "map", MAP_QOS)
     state_pub = ros_node.create_publisher(FleetState, "fleet/state", STATE_QOS)
     move_pubs = {rid: ros_node.create_publisher(GridMove, f"{rid}/move", MOVE_QOS) for rid in ROBOTS}
+    moves_pub = ros_node.create_publisher(FleetMoves, "fleet/moves", MOVE_QOS)
     wait_for_subscribers(state_pub, processes=[viz])
+    wait_for_subscribers(moves_pub, processes=[viz])
     wait_for_subscribers(map_pub, processes=[viz])
     map_pub.publish(grid_to_map_msg(grid(), 0.5))
 
@@ -254,30 +258,26 @@ def test_fleet_viz_node_records_the_published_fleet(ros_env, ros_node, ros_execu
         return sum(text in line for line in (viz.stderr() + viz.stdout()).splitlines())
 
     for step in cells:
-        msg = FleetState(step=step)
-        msg.header.stamp = stamp(stamps[step])
-        msg.header.frame_id = "map"
-        msg.robots = [
-            RobotState(
-                robot_id=rid,
-                kind=ROBOTS[rid][0],
-                cell=GridCell(x=c[0], y=c[1]),
-                goal=GridCell(x=ROBOTS[rid][1][0], y=ROBOTS[rid][1][1]),
-            )
-            for rid, c in cells[step].items()
-        ]
+        robots = [RobotView(rid, c, ROBOTS[rid][1], ROBOTS[rid][0]) for rid, c in cells[step].items()]
+        msg = fleet_state_msg(step, robots, stamp(stamps[step]))
         state_pub.publish(msg)
         if step == 0:
             # The node subscribes to each robot's moves once it saw the robot in a state.
             for pub in move_pubs.values():
                 wait_for_subscribers(pub, processes=[viz])
-        if step + 1 in ACTIONS:
+        if step + 1 == BATCHED_STEP:  # one FleetMoves on fleet/moves, as the fleet planner sends them
+            actions = ACTIONS[step + 1]
+            batch = fleet_moves_msg(
+                step + 1, actions, actions.values(), None, "test", stamp(stamps[step] + STEP_NS // 2)
+            )
+            moves_pub.publish(batch)
+        elif step + 1 in ACTIONS:
             for rid, action in ACTIONS[step + 1].items():
                 move = GridMove(robot_id=rid, step=step + 1, action=action, source="test")
                 move.header.stamp = stamp(stamps[step] + STEP_NS // 2)
                 move_pubs[rid].publish(move)
     wait_until(
-        lambda: log_lines("logged step 3") == 1 and log_lines("arrows") == 3 * len(ROBOTS),
+        lambda: log_lines("logged step 3") == 1 and log_lines("arrows") == 2 * len(ROBOTS) + 1,
         "fleet_viz to log steps 0..3 and every move",
         executor=ros_executor,
         processes=[viz],

@@ -49,9 +49,7 @@ def test_constants_match_the_core_and_messages_import():
         status=RobotState.STATUS_MOVING,
         planner="primal",
     )
-    fleet = FleetState(step=12, robots=[state])
-    assert fleet.robots[0].cell.x == 3 and fleet.robots[0].cell.y == 4
-    assert fleet.header.frame_id == ""
+    assert state.cell.x == 3 and FleetState().header.frame_id == ""
 
     add = AddRobot.Request(robot_id="agv_2", kind=RobotState.KIND_PHYSICAL, cell=GridCell(x=1, y=2))
     assert add.goal == GridCell(x=0, y=0)
@@ -64,6 +62,52 @@ def test_constants_match_the_core_and_messages_import():
     occupancy.info.width, occupancy.info.height = 4, 3
     occupancy.data = [0] * 12
     assert len(occupancy.data) == 12
+
+
+def test_fleet_state_carries_every_robot_field_through_serialization():
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from primal.fleet import Robot, RobotKind, RobotStatus
+    from primal_msgs.msg import FleetState
+    from primal_ros.interface import fleet_state_msg, robot_states, robot_views
+
+    robots = [
+        Robot("agv_1", RobotKind.PHYSICAL, (3, 4), (9, 0), 0, RobotStatus.MOVING, 2, False, 0, 11, "primal"),
+        Robot("sim_2", RobotKind.SIMULATED, (0, 7), (0, 7), 3, RobotStatus.ON_GOAL, 0, True, 5, 12, "rescue"),
+    ]
+    robots[1].goals_reached = 4
+    msg = deserialize_message(serialize_message(fleet_state_msg(12, robots)), FleetState)
+    assert msg.step == 12 and msg.header.frame_id == "map"
+    views = robot_views(msg)
+    assert [
+        (v.robot_id, v.cell, v.goal, v.kind, v.status, v.planner, v.last_move_failed, v.goals_reached) for v in views
+    ] == [
+        ("agv_1", (3, 4), (9, 0), RobotKind.PHYSICAL, RobotStatus.MOVING, "primal", False, 0),
+        ("sim_2", (0, 7), (0, 7), RobotKind.SIMULATED, RobotStatus.ON_GOAL, "rescue", True, 4),
+    ]
+    fields = ("last_action", "steps_on_goal", "last_update_step", "goals_reached")
+    assert [tuple(getattr(r, f) for f in fields) for r in robot_states(msg)] == [(2, 0, 11, 0), (0, 5, 12, 4)]
+    assert [(r.cell.x, r.cell.y, r.goal.x, r.goal.y) for r in robot_states(msg)] == [(3, 4, 9, 0), (0, 7, 0, 7)]
+
+
+def test_malformed_fleet_messages_are_refused_in_one_line():
+    from primal.errors import InputError
+    from primal.fleet import RobotView
+    from primal_ros.interface import fleet_moves, fleet_moves_msg, fleet_state_msg, robot_views
+
+    msg = fleet_state_msg(3, [RobotView("r0", (1, 1), (2, 2)), RobotView("r1", (0, 0), (2, 0))])
+    msg.cell_y = msg.cell_y[:1]
+    msg.planner = []
+    with pytest.raises(InputError, match=r"^fleet state 3: cell_y has 1, planner has 0 entries for 2 robot ids$"):
+        robot_views(msg)
+
+    moves = fleet_moves_msg(4, ["r0", "r1"], [1, 2], [[0.1, 0.6, 0.1, 0.1, 0.1], [0, 0, 1, 0, 0]], "primal")
+    (r0, a0, p0), (r1, a1, p1) = fleet_moves(moves)
+    assert (r0, a0, r1, a1) == ("r0", 1, "r1", 2) and p0[1] == pytest.approx(0.6) and list(p1) == [0, 0, 1, 0, 0]
+    assert [p for _, _, p in fleet_moves(fleet_moves_msg(4, ["r0"], [0], None, "rescue"))] == [None]
+    moves.probabilities = moves.probabilities[:7]
+    with pytest.raises(InputError, match=r"^moves for step 4: 2 actions and 7 probabilities for 2 robot ids"):
+        fleet_moves(moves)
 
 
 def test_grid_move_crosses_processes(ros_node, ros_executor, ros_processes):

@@ -53,6 +53,21 @@ class FakeSim:
 
         self.subs[robot_id] = self.node.create_subscription(GridMove, f"{robot_id}/move", self.moves.append, MOVE_QOS)
 
+    def listen_batched(self):
+        """fleet/moves, each FleetMoves entry kept as a GridMove would be."""
+        from types import SimpleNamespace
+
+        from primal_msgs.msg import FleetMoves
+        from primal_ros.interface import MOVE_QOS, fleet_moves
+
+        def on_moves(msg):
+            for rid, action, probs in fleet_moves(msg):
+                self.moves.append(
+                    SimpleNamespace(robot_id=rid, step=msg.step, action=action, probabilities=probs, source=msg.source)
+                )
+
+        self.subs["fleet/moves"] = self.node.create_subscription(FleetMoves, "fleet/moves", on_moves, MOVE_QOS)
+
     def wait_matched(self, robot_ids):
         wait_for_subscribers(self.state_pub, processes=[self.proc])
         for rid in robot_ids:
@@ -66,17 +81,10 @@ class FakeSim:
         self.map_pub.publish(msg)
 
     def publish_state(self, step, robots):
-        from primal_msgs.msg import FleetState, GridCell, RobotState
+        from primal.fleet import RobotView
+        from primal_ros.interface import fleet_state_msg
 
-        self.state_pub.publish(
-            FleetState(
-                step=step,
-                robots=[
-                    RobotState(robot_id=rid, cell=GridCell(x=c[0], y=c[1]), goal=GridCell(x=g[0], y=g[1]))
-                    for rid, c, g in robots
-                ],
-            )
-        )
+        self.state_pub.publish(fleet_state_msg(step, [RobotView(rid, c, g) for rid, c, g in robots]))
 
     def wait_moves(self, count):
         wait_until(lambda: len(self.moves) >= count, f"{count} moves", executor=self.executor, processes=[self.proc])
@@ -154,7 +162,8 @@ def test_planner_move_equals_the_core_policy_and_a_late_planner_gets_the_map(
     proc.assert_running()
 
 
-def test_fleet_planner_follows_robots_that_join_and_leave(ros_node, ros_executor, ros_processes, model):
+@pytest.mark.parametrize("batched", [True, False], ids=["fleet-moves", "per-robot-moves"])
+def test_fleet_planner_follows_robots_that_join_and_leave(ros_node, ros_executor, ros_processes, model, batched):
     from primal.policy.rollout import PolicyRunner
 
     sim = FakeSim(ros_node, ros_executor, None)
@@ -168,12 +177,17 @@ def test_fleet_planner_follows_robots_that_join_and_leave(ros_node, ros_executor
             f"model_path:={model}",
             "-p",
             "decision_mode:=greedy",
+            "-p",
+            f"batched_moves:={str(batched).lower()}",
         ],
         name="fleet_planner_node",
     )
     sim.proc = proc
-    for rid in ("r0", "r1", "r2"):
-        sim.listen(rid)
+    if batched:
+        sim.listen_batched()
+    else:
+        for rid in ("r0", "r1", "r2"):
+            sim.listen(rid)
     wait_for_subscribers(sim.state_pub, processes=[proc])
     runner = PolicyRunner.from_file(model, "greedy", 0)
 

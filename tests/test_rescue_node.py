@@ -14,7 +14,7 @@ import pytest
 from fleet_helpers import DATA, executable, share
 from primal.grid import EAST, STAY
 from primal.movingai import write_map
-from ros_helpers import require_ros_env, wait_until
+from ros_helpers import require_ros_env, robot_states, wait_until
 
 BRINGUP = executable("primal_bringup", "fleet_bringup")
 SIM_NODE = executable("primal_sim", "sim_node")
@@ -148,7 +148,7 @@ def test_a_fleet_that_progresses_gets_nothing_from_the_rescue_planner(ros_node, 
     )
     for step in range(4):  # a arrives at step 3, b at step 4: never 5 steps without progress
         wait_until(lambda step=step: step in states, f"fleet state {step}", executor=ros_executor, processes=[sim])
-        for r in states[step].robots:
+        for r in robot_states(states[step]):
             action = STAY if (r.cell.x, r.cell.y) == (r.goal.x, r.goal.y) else EAST
             pubs[r.robot_id].publish(GridMove(robot_id=r.robot_id, step=step + 1, action=action, source="primal"))
     wait_until(lambda: sim.returncode is not None, "sim_node to exit", timeout=30)
@@ -218,7 +218,11 @@ def test_a_killed_rescue_planner_s_robots_go_back_to_their_planners(ros_node, ro
 
     def commanding():  # a state in which rescue moves were executed (the policy only ever stays)
         return next(
-            (k for k, m in states.items() if any(r.planner == "rescue" and r.last_action != STAY for r in m.robots)),
+            (
+                k
+                for k, m in states.items()
+                if any(r.planner == "rescue" and r.last_action != STAY for r in robot_states(m))
+            ),
             None,
         )
 
@@ -237,11 +241,13 @@ def test_a_killed_rescue_planner_s_robots_go_back_to_their_planners(ros_node, ro
         rescue = next(c for c in psutil.Process(proc.pid).children() if str(RESCUE) in " ".join(c.cmdline()))
         os.kill(rescue.pid, signal.SIGKILL)
         killed_at = max(states)
-        assert not states[killed_at].robots or not all(
-            (r.cell.x, r.cell.y) == (r.goal.x, r.goal.y) for r in states[killed_at].robots
+        assert not robot_states(states[killed_at]) or not all(
+            (r.cell.x, r.cell.y) == (r.goal.x, r.goal.y) for r in robot_states(states[killed_at])
         )
         wait_until(
-            lambda: any(k > killed_at and all(r.planner != "rescue" for r in m.robots) for k, m in states.items()),
+            lambda: any(
+                k > killed_at and all(r.planner != "rescue" for r in robot_states(m)) for k, m in states.items()
+            ),
             "the robots handed back",
             executor=ros_executor,
             processes=[proc],

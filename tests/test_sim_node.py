@@ -8,7 +8,14 @@ import pytest
 from fleet_helpers import assert_each_fails_in_one_line, executable, share
 from primal.grid import EAST, NORTH, STAY
 from primal.movingai import write_map
-from ros_helpers import require_ros_env, wait_for_publishers, wait_for_service, wait_for_subscribers, wait_until
+from ros_helpers import (
+    require_ros_env,
+    robot_states,
+    wait_for_publishers,
+    wait_for_service,
+    wait_for_subscribers,
+    wait_until,
+)
 
 SIM_NODE = executable("primal_sim", "sim_node")
 SIM_CONFIG = share("primal_sim", "config", "sim.yaml")  # the shipped defaults
@@ -71,7 +78,7 @@ def test_steps_follow_the_moves_bad_moves_are_ignored_and_the_summary_is_written
         wait_for_subscribers(pub, processes=[sim])
     # State 0 is repeated until the planners answer, so joining after the sim started loses nothing.
     wait_until(lambda: 0 in states, "fleet state 0", executor=ros_executor, processes=[sim])
-    robots = {r.robot_id: r for r in states[0].robots}
+    robots = {r.robot_id: r for r in robot_states(states[0])}
     assert (robots["a"].cell.x, robots["a"].cell.y, robots["b"].kind) == (0, 0, 1)
     assert states[0].header.frame_id == "map"
 
@@ -81,7 +88,7 @@ def test_steps_follow_the_moves_bad_moves_are_ignored_and_the_summary_is_written
     pubs["a"].publish(move("a", 1, NORTH))  # a second move for step 1 (or, if it comes late, for a past step)
     pubs["b"].publish(move("b", 1, STAY))
     wait_until(lambda: 1 in states, "fleet state 1", executor=ros_executor, processes=[sim])
-    robots = {r.robot_id: r for r in states[1].robots}
+    robots = {r.robot_id: r for r in robot_states(states[1])}
     assert (robots["a"].cell.x, robots["a"].cell.y) == (1, 0) and robots["a"].last_action == EAST
 
     # b sends nothing for step 2: after step_timeout_s it stays and the step goes on.
@@ -170,7 +177,9 @@ def test_services_validate_late_subscribers_get_the_map_and_the_node_keeps_runni
     pub.publish(move("a", 1, STAY))
 
     def robots_now():
-        return {r.robot_id: (r.cell.x, r.cell.y, r.goal.x, r.goal.y) for r in states[-1].robots} if states else {}
+        return (
+            {r.robot_id: (r.cell.x, r.cell.y, r.goal.x, r.goal.y) for r in robot_states(states[-1])} if states else {}
+        )
 
     wait_until(
         lambda: robots_now() == {"a": (0, 0, 2, 0), "c": (3, 0, 1, 2)},

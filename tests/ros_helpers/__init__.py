@@ -160,6 +160,13 @@ def _signal_group(p: RosProcess, sig: int) -> None:
         pass
 
 
+def robot_states(msg) -> list:
+    """A FleetState's robots, one primal_msgs/RobotState each (the message carries flat arrays)."""
+    from primal_ros.interface import robot_states as states
+
+    return states(msg)
+
+
 def clean_fastdds_shm() -> None:
     """Remove the shared-memory segments a killed Fast DDS participant leaves in /dev/shm."""
     # The venv's (pip set-up) or the one on PATH (/opt/ros/jazzy/bin on a ROS install).

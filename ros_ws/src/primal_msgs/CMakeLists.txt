@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RobotState.msg"
   "msg/FleetState.msg"
   "msg/GridMove.msg"
+  "msg/FleetMoves.msg"
   "msg/FleetRescue.msg"
   "srv/AddRobot.srv"
   "srv/RemoveRobot.srv"

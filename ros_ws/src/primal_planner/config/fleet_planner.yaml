@@ -3,6 +3,7 @@
 /**:
   ros__parameters:
     robot_ids: all        # every robot in fleet/state, following joins and leaves; or a list: [robot_0, robot_1]
+    batched_moves: true   # one FleetMoves a step on fleet/moves for all its robots; false: a GridMove on each <robot_id>/move
     model_path: ""        # model file (.safetensors); empty: the shipped model (models/primal.safetensors or $PRIMAL_MODEL)
     distance_cap: 0.0     # goal distance cap of the observation; 0: the model's
     decision_mode: ""     # greedy or sample; empty: the model's metadata, else greedy

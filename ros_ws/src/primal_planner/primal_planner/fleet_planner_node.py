@@ -1,8 +1,10 @@
 """``fleet_planner_node``: the PRIMAL policy for many robots in one process, batched.
 
-Same topics and the same decisions as one ``planner_node`` per robot (the
-same :class:`primal.policy.fleet_decider.FleetDecider` code), with one
-network call per fleet step for all its robots.
+The same decisions as one ``planner_node`` per robot (the same
+:class:`primal.policy.fleet_decider.FleetDecider` code), with one network
+call per fleet step for all its robots, sent as one ``FleetMoves`` on
+``fleet/moves`` (``batched_moves:=false``: a ``GridMove`` on each robot's
+``<robot_id>/move``, as ``planner_node`` sends).
 
 Parameter ``robot_ids``: a list of robot ids, or ``all`` (the default): every
 robot in ``fleet/state``, following robots that join and leave.
@@ -39,9 +41,12 @@ class FleetPlannerNode(PolicyPlannerNode):
             if len(set(value)) != len(value):
                 raise InputError("robot_ids", "lists a robot twice")
             self.robot_ids = frozenset(check_robot_id(v) for v in value)
-            for rid in value:
-                self.publisher(rid)
+            if not self.p["batched_moves"]:
+                for rid in value:
+                    self.publisher(rid)
             self.get_logger().info(f"planning for {len(value)} robots")
+        if self.p["batched_moves"]:
+            self.batch_moves()
 
     def controlled(self, robots):
         if self.robot_ids is not None:

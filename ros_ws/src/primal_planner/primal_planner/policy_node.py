@@ -1,4 +1,5 @@
-"""What the two planner nodes share: model parameters, the map, fleet state in, one GridMove per robot out."""
+"""What the two planner nodes share: model parameters, the map, fleet state in, moves out (a GridMove per
+robot, or one FleetMoves for all the node's robots)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from rclpy.node import Node
 from primal.errors import InputError
 from primal.fleet import RESCUE, STEP_RESOLUTIONS, RobotView
 from primal.policy.fleet_decider import Decision, FleetDecider
-from primal_msgs.msg import FleetState, GridMove
+from primal_msgs.msg import FleetMoves, FleetState, GridMove
 from primal_ros.interface import (
     FRAME_ID,
     GET_MAP_SERVICE,
@@ -19,11 +20,13 @@ from primal_ros.interface import (
     MAP_TOPIC,
     MOVE_PUB_EVENTS,
     MOVE_QOS,
+    MOVES_TOPIC,
     STATE_QOS,
     STATE_TOPIC,
+    fleet_moves_msg,
     move_topic,
     received_map,
-    robot_views,
+    received_robots,
 )
 from primal_ros.parameters import declare
 
@@ -49,6 +52,7 @@ class PolicyPlannerNode(Node):
         # Declared before the model loads, so a bad robot parameter fails fast.
         self.p = declare(self, parameters)
         self._move_publishers: dict[str, object] = {}
+        self._moves_publisher = None  # fleet/moves, for a node that batches its robots' moves
         self.setup_robots()
         if self.p["step_resolution"] not in STEP_RESOLUTIONS:
             raise InputError(
@@ -57,7 +61,7 @@ class PolicyPlannerNode(Node):
         self.decider = FleetDecider(self._load_runner(), self.p["distance_cap"] or None, self.p["step_resolution"])
         self._pending: FleetState | None = None  # a state that came before the map
         # Moves held until their topic is matched with the sim: a volatile message sent before that is lost.
-        self._outbox: dict[str, GridMove] = {}
+        self._outbox: dict[object, GridMove | FleetMoves] = {}  # publisher -> its message
         self._outbox_timer = self.create_timer(0.01, self._flush_outbox)
         self._outbox_timer.cancel()
         self.create_subscription(OccupancyGrid, MAP_TOPIC, self.on_map, MAP_QOS)
@@ -104,26 +108,29 @@ class PolicyPlannerNode(Node):
             )
         return pub
 
+    def batch_moves(self) -> None:
+        """Send every step's moves as one FleetMoves on fleet/moves from now on."""
+        self._moves_publisher = self.create_publisher(FleetMoves, MOVES_TOPIC, MOVE_QOS)
+
     def drop_publishers(self, keep: Collection[str]) -> None:
         for rid in [r for r in self._move_publishers if r not in keep]:
-            self.destroy_publisher(self._move_publishers.pop(rid))
-            self._outbox.pop(rid, None)
+            pub = self._move_publishers.pop(rid)
+            self._outbox.pop(pub, None)
+            self.destroy_publisher(pub)
 
-    def _send(self, robot_id: str, msg: GridMove) -> None:
-        pub = self.publisher(robot_id)
+    def _send(self, pub, msg) -> None:
         if pub.get_subscription_count() > 0:
             pub.publish(msg)
         else:
-            self._outbox[robot_id] = msg
+            self._outbox[pub] = msg
             if self._outbox_timer.is_canceled():
                 self._outbox_timer.reset()
 
     def _flush_outbox(self) -> None:
-        for rid, msg in list(self._outbox.items()):
-            pub = self._move_publishers.get(rid)
-            if pub is not None and pub.get_subscription_count() > 0:
+        for pub, msg in list(self._outbox.items()):
+            if pub.get_subscription_count() > 0:
                 pub.publish(msg)
-                del self._outbox[rid]
+                del self._outbox[pub]
         if not self._outbox:
             self._outbox_timer.cancel()
 
@@ -164,16 +171,31 @@ class PolicyPlannerNode(Node):
         if not self.decider.has_map:
             self._pending = msg
             return
-        robots = robot_views(msg)
+        robots = received_robots(self, msg)
+        if robots is None:
+            return
         if self.decider.last_step != int(msg.step):
             self._outbox.clear()  # held moves are for an older step
         # Robots the rescue planner commands in this state are its alone (primal.fleet.FleetSim.set_rescue);
         # leaving them out also drops their memory, so the policy restarts them from the zero state.
-        rescued = {r.robot_id for r in msg.robots if r.planner == RESCUE}
+        rescued = {r.robot_id for r in robots if r.planner == RESCUE}
         controlled = [rid for rid in self.controlled(robots) if rid not in rescued]
         decisions, warnings = self.decider.decide(int(msg.step), robots, controlled)
         for w in warnings:
             self.get_logger().warning(f"fleet state {msg.step}: {w}")
+        if not decisions:
+            return
         stamp = self.get_clock().now().to_msg()
-        for d in decisions:
-            self._send(d.robot_id, move_msg(d, stamp))
+        if self._moves_publisher is not None:
+            batch = fleet_moves_msg(
+                decisions[0].step,
+                [d.robot_id for d in decisions],
+                [d.action for d in decisions],
+                [d.probabilities for d in decisions],
+                "primal",
+                stamp,
+            )
+            self._send(self._moves_publisher, batch)
+        else:
+            for d in decisions:
+                self._send(self.publisher(d.robot_id), move_msg(d, stamp))

@@ -5,8 +5,8 @@ on its goal for ``stall_steps`` steps, or ``cap_margin`` steps before
 ``max_steps``) it plans the rest with LaCAM from the current state, claims
 the planned robots on ``fleet/rescue`` (the sim applies the claim to the next
 step: those robots then show planner ``"rescue"`` and their planners stay
-silent), and from the first state that shows them so, sends each one's move
-for step k + 1 after state k on ``<robot_id>/move`` (source ``"rescue"``),
+silent), and from the first state that shows them so, sends their moves
+for step k + 1 after state k on ``fleet/moves``, one message (source ``"rescue"``),
 re-planning when the fleet drifts from the plan; at the plan's end it hands
 them back.  It sends nothing while the fleet makes progress.  Physical, lost
 and stale robots are obstacles to the plan, never commanded.  A separate node
@@ -26,24 +26,24 @@ from rclpy.node import Node
 
 from primal.fleet import RESCUE
 from primal.fleet_rescue import Claim, FleetRescuer
-from primal_msgs.msg import FleetRescue, FleetState, GridMove
+from primal_msgs.msg import FleetMoves, FleetRescue, FleetState
 from primal_ros.interface import (
     FRAME_ID,
     MAP_QOS,
     MAP_TOPIC,
-    MOVE_PUB_EVENTS,
     MOVE_QOS,
+    MOVES_TOPIC,
     RESCUE_TOPIC,
     STATE_QOS,
     STATE_TOPIC,
-    move_topic,
+    fleet_moves_msg,
     received_map,
-    robot_views,
+    received_robots,
     run_node,
 )
 from primal_ros.parameters import RESCUE_PLANNER, declare
 
-# Held moves are retried this often while their topic is not matched with the sim yet.
+# Held messages are retried this often while their topic is not matched with the sim yet.
 OUTBOX_S = 0.01
 
 
@@ -54,9 +54,9 @@ class RescueNode(Node):
         self.rescuer: FleetRescuer | None = None
         self._pending: FleetState | None = None
         self._last_step: int | None = None
-        self._pubs: dict[str, object] = {}
         self._outbox: list = []  # (publisher, message) not sent yet: a volatile message before matching is lost
         self.claim_pub = self.create_publisher(FleetRescue, RESCUE_TOPIC, STATE_QOS)
+        self.moves_pub = self.create_publisher(FleetMoves, MOVES_TOPIC, MOVE_QOS)
         self._timer = self.create_timer(OUTBOX_S, self._flush)
         self._timer.cancel()
         self.create_subscription(OccupancyGrid, MAP_TOPIC, self.on_map, MAP_QOS)
@@ -100,17 +100,18 @@ class RescueNode(Node):
         self._last_step = step
         # Held moves are for an older step; a held claim still stands.
         self._outbox = [(pub, m) for pub, m in self._outbox if pub is self.claim_pub]
-        robots = robot_views(msg)
+        robots = received_robots(self, msg)
+        if robots is None:
+            return
         out = self.rescuer.on_state(step, robots)
         if out.failed:
             self.get_logger().warning(f"state {step}: no rescue plan ({out.failed})")
         if out.claim is not None:
             self._claim(out.claim)
-        stamp = self.get_clock().now().to_msg()
-        for rid, action in out.moves.items():
-            move = GridMove(robot_id=rid, step=step + 1, action=int(action), source=RESCUE)
-            move.header.stamp, move.header.frame_id = stamp, FRAME_ID
-            self._send(self._publisher(rid), move)
+        if out.moves:
+            stamp = self.get_clock().now().to_msg()
+            moves = fleet_moves_msg(step + 1, out.moves.keys(), out.moves.values(), None, RESCUE, stamp)
+            self._send(self.moves_pub, moves)
 
     def _claim(self, claim: Claim) -> None:
         msg = FleetRescue(
@@ -121,8 +122,6 @@ class RescueNode(Node):
             runtime_s=float(claim.runtime_s),
         )
         msg.header.stamp, msg.header.frame_id = self.get_clock().now().to_msg(), FRAME_ID
-        for rid in claim.robot_ids:
-            self._publisher(rid)  # matched with the sim while the claim takes effect
         self._send(self.claim_pub, msg)
         if claim.robot_ids:
             self.get_logger().info(
@@ -131,14 +130,6 @@ class RescueNode(Node):
             )
         else:
             self.get_logger().info(f"state {claim.step}: robots handed back ({claim.reason})")
-
-    def _publisher(self, robot_id: str):
-        pub = self._pubs.get(robot_id)
-        if pub is None:
-            pub = self._pubs[robot_id] = self.create_publisher(
-                GridMove, move_topic(robot_id), MOVE_QOS, event_callbacks=MOVE_PUB_EVENTS
-            )
-        return pub
 
     def _send(self, pub, msg) -> None:
         if pub.get_subscription_count() > 0:

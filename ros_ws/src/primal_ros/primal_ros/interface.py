@@ -8,6 +8,8 @@ namespace, and remaps apply:
 - ``fleet/state`` (primal_msgs/FleetState): reliable, volatile, depth 10,
   one message per fleet step.
 - ``<robot_id>/move`` (primal_msgs/GridMove): reliable, volatile, depth 10.
+- ``fleet/moves`` (primal_msgs/FleetMoves): the same QoS; one message a step from a planner that decides
+  many robots together, which the sim takes as it takes each robot's GridMove.
 - ``<robot_id>/command`` (GridMove, sim -> bridge), ``<robot_id>/report`` (RobotState, bridge -> sim):
   physical robots, same QoS.
 - ``fleet/rescue`` (primal_msgs/FleetRescue, rescue planner -> sim): reliable, volatile, depth 10.
@@ -26,11 +28,12 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from primal.fleet import RobotKind, RobotStatus, RobotView
-from primal.grid import Cell
+from primal.grid import NUM_ACTIONS, Cell
 from primal.occupancy import grid_from_occupancy, occupancy_values
 
 MAP_TOPIC = "map"
 STATE_TOPIC = "fleet/state"
+MOVES_TOPIC = "fleet/moves"
 RESCUE_TOPIC = "fleet/rescue"
 ADD_ROBOT_SERVICE = "fleet/add_robot"
 REMOVE_ROBOT_SERVICE = "fleet/remove_robot"
@@ -127,21 +130,156 @@ def _enum(cls, value: int):
         return int(value)
 
 
+# FleetState's per-robot arrays, and the Robot/RobotView attribute each one carries.
+_CELL_FIELDS = ("cell_x", "cell_y", "goal_x", "goal_y")
+_ROBOT_FIELDS = (
+    ("kind", "kind", "B"),
+    ("status", "status", "B"),
+    ("last_action", "last_action", "B"),
+    ("steps_on_goal", "steps_on_goal", "I"),
+    ("goals_reached", "goals_reached", "I"),
+    ("last_update_step", "last_update_step", "Q"),
+)
+
+
+def fleet_state_msg(step: int, robots, stamp=None):
+    """The primal_msgs/FleetState of ``robots`` at ``step``: objects with the fields of
+    :class:`primal.fleet.Robot` (a :class:`RobotView` has fewer: the counters it lacks are sent as 0)."""
+    from primal_msgs.msg import FleetState
+
+    msg = FleetState()
+    msg.header.frame_id = FRAME_ID
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.step = int(step)
+    msg.robot_ids = [r.robot_id for r in robots]
+    # array.array of the field's type: rclpy takes it as the buffer, without checking every element.
+    for field, (x_or_y, attr) in zip(_CELL_FIELDS, ((0, "cell"), (1, "cell"), (0, "goal"), (1, "goal"))):
+        setattr(msg, field, array.array("i", [getattr(r, attr)[x_or_y] for r in robots]))
+    for field, attr, code in _ROBOT_FIELDS:
+        setattr(msg, field, array.array(code, [int(getattr(r, attr, 0)) for r in robots]))
+    msg.last_move_failed = [bool(r.last_move_failed) for r in robots]
+    msg.planner = [r.planner for r in robots]
+    return msg
+
+
+def check_fleet_state(msg) -> None:
+    """InputError unless every per-robot array of a FleetState has one entry per robot id."""
+    from primal.errors import InputError
+
+    n = len(msg.robot_ids)
+    fields = _CELL_FIELDS + tuple(f for f, _, _ in _ROBOT_FIELDS) + ("last_move_failed", "planner")
+    wrong = [f"{f} has {len(getattr(msg, f))}" for f in fields if len(getattr(msg, f)) != n]
+    if wrong:
+        raise InputError(f"fleet state {msg.step}", f"{', '.join(wrong)} entries for {n} robot ids")
+
+
 def robot_views(msg) -> list[RobotView]:
-    """The robots of a primal_msgs/FleetState as the planners, the rescue planner and the viewer read them."""
+    """The robots of a primal_msgs/FleetState as the planners, the rescue planner and the viewer read them;
+    InputError when its arrays disagree in length (see :func:`received_robots`)."""
+    check_fleet_state(msg)
     return [
         RobotView(
-            r.robot_id,
-            cell_of(r.cell),
-            cell_of(r.goal),
-            _enum(RobotKind, r.kind),
-            _enum(RobotStatus, r.status),
-            r.planner,
-            bool(r.last_move_failed),
-            int(r.goals_reached),
+            rid, (int(cx), int(cy)), (int(gx), int(gy)), _enum(RobotKind, k), _enum(RobotStatus, s), p, bool(f), int(n)
         )
-        for r in msg.robots
+        for rid, cx, cy, gx, gy, k, s, p, f, n in zip(
+            msg.robot_ids,
+            msg.cell_x,
+            msg.cell_y,
+            msg.goal_x,
+            msg.goal_y,
+            msg.kind,
+            msg.status,
+            msg.planner,
+            msg.last_move_failed,
+            msg.goals_reached,
+        )
     ]
+
+
+def received_robots(node, msg) -> list[RobotView] | None:
+    """The robots of a fleet state, or None once the node has logged why it ignored the state: a
+    malformed state never stops a node."""
+    from primal.errors import InputError
+
+    try:
+        return robot_views(msg)
+    except InputError as e:
+        node.get_logger().warning(f"ignored {e}")
+        return None
+
+
+def robot_states(msg) -> list:
+    """Every robot of a FleetState as a primal_msgs/RobotState, for code that reads one robot at a time
+    (tests, tools); the planners read :func:`robot_views`."""
+    from primal_msgs.msg import RobotState
+
+    check_fleet_state(msg)
+    return [
+        RobotState(
+            robot_id=rid,
+            kind=k,
+            cell=grid_cell((cx, cy)),
+            goal=grid_cell((gx, gy)),
+            status=s,
+            last_action=a,
+            last_move_failed=f,
+            steps_on_goal=sog,
+            goals_reached=n,
+            last_update_step=u,
+            planner=p,
+        )
+        for rid, k, cx, cy, gx, gy, s, a, f, sog, n, u, p in zip(
+            msg.robot_ids,
+            msg.kind,
+            msg.cell_x,
+            msg.cell_y,
+            msg.goal_x,
+            msg.goal_y,
+            msg.status,
+            msg.last_action,
+            msg.last_move_failed,
+            msg.steps_on_goal,
+            msg.goals_reached,
+            msg.last_update_step,
+            msg.planner,
+        )
+    ]
+
+
+def fleet_moves_msg(step: int, robot_ids, actions, probabilities, source: str, stamp=None):
+    """The primal_msgs/FleetMoves of the moves of ``robot_ids`` for ``step``; ``probabilities`` one row of
+    five per robot, or None (moves that did not come from a policy)."""
+    from primal_msgs.msg import FleetMoves
+
+    msg = FleetMoves()
+    msg.header.frame_id = FRAME_ID
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.step = int(step)
+    msg.robot_ids = list(robot_ids)
+    msg.actions = array.array("B", [int(a) for a in actions])
+    if probabilities is not None:
+        msg.probabilities = array.array("f", np.asarray(probabilities, dtype=np.float32).tobytes())
+    msg.source = source
+    return msg
+
+
+def fleet_moves(msg) -> list[tuple[str, int, np.ndarray | None]]:
+    """(robot id, action, its five probabilities or None) for each entry of a FleetMoves; InputError
+    when the arrays disagree in length."""
+    from primal.errors import InputError
+
+    n = len(msg.robot_ids)
+    probs = np.asarray(msg.probabilities, dtype=np.float32) if len(msg.probabilities) else None
+    if len(msg.actions) != n or (probs is not None and len(probs) != NUM_ACTIONS * n):
+        raise InputError(
+            f"moves for step {msg.step}",
+            f"{len(msg.actions)} actions and {len(msg.probabilities)} probabilities for {n} robot ids "
+            f"(one action and {NUM_ACTIONS} probabilities or none per robot)",
+        )
+    rows = probs.reshape(n, NUM_ACTIONS) if probs is not None else [None] * n
+    return list(zip(msg.robot_ids, [int(a) for a in msg.actions], rows))
 
 
 def grid_cell(cell: Cell):

@@ -186,6 +186,9 @@ PLANNER_NODE = {
 FLEET_PLANNER_NODE = {
     # Dynamic typing so that both `robot_ids:=all` (a string) and a list are accepted.
     "robot_ids": Param("all", "robot ids to plan for (a list, or 'all' robots in fleet/state)", dynamic_typing=True),
+    "batched_moves": Param(
+        True, "send a step's moves as one FleetMoves on fleet/moves (false: a GridMove on each <robot_id>/move)"
+    ),
     **POLICY,
 }
 

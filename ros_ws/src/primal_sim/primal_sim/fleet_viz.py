@@ -3,8 +3,9 @@
 Subscribes to ``map`` (reliable, transient local), ``fleet/state``, ``fleet/rescue``
 (a text line at ``/fleet/rescue`` per start or end of a rescue, learnt from the
 fleet states, with the claim's details when it came: see
-:class:`primal_sim.rerun_log.RescueLines`) and every robot's ``<robot_id>/move``
-(robots' topics are subscribed to as they appear in the fleet state) and logs
+:class:`primal_sim.rerun_log.RescueLines`), ``fleet/moves`` and every robot's
+``<robot_id>/move`` (robots' topics are subscribed to as they appear in the
+fleet state) and logs
 them on the ``step`` timeline and, from the header stamps, ``ros_time``.
 Sinks: an .rrd file, a spawned native viewer, a hosted gRPC server or a
 running viewer; with none chosen it spawns a viewer.  On SIGINT it flushes and
@@ -26,18 +27,21 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from primal.fleet import RESCUE
-from primal_msgs.msg import FleetRescue, FleetState, GridMove
+from primal.errors import InputError
+from primal.fleet import RESCUE, RobotView
+from primal_msgs.msg import FleetMoves, FleetRescue, FleetState, GridMove
 from primal_ros.interface import (
     MAP_QOS,
     MAP_TOPIC,
     MOVE_QOS,
+    MOVES_TOPIC,
     RESCUE_TOPIC,
     STATE_QOS,
     STATE_TOPIC,
+    fleet_moves,
     move_topic,
     received_map,
-    robot_views,
+    received_robots,
     run_node,
 )
 from primal_ros.parameters import FLEET_VIZ, declare
@@ -75,11 +79,12 @@ class FleetVizNode(Node):
 
         self._move_subs: dict[str, object] = {}
         self._moves: dict[int, dict[str, int]] = {}  # step -> robot id -> action
-        self._pending_states: deque[FleetState] = deque(maxlen=STATES_KEPT)
+        self._pending_states: deque[tuple[FleetState, list[RobotView]]] = deque(maxlen=STATES_KEPT)
         self.rescue_lines = RescueLines(self.recorder)
         self.create_subscription(OccupancyGrid, MAP_TOPIC, self.on_map, MAP_QOS)
         self.create_subscription(FleetState, STATE_TOPIC, self.on_state, STATE_QOS)
         self.create_subscription(FleetRescue, RESCUE_TOPIC, self.on_rescue, STATE_QOS)
+        self.create_subscription(FleetMoves, MOVES_TOPIC, self.on_moves, MOVE_QOS)
 
     def _stamp(self, header) -> int:
         # Unstamped messages get the time they arrived, so latency and ros_time still mean something.
@@ -97,10 +102,13 @@ class FleetVizNode(Node):
         )
         self.get_logger().info(f"map {w}x{h} at {msg.info.resolution} m per cell")
         while self._pending_states:
-            self._log_state(self._pending_states.popleft())
+            self._log_state(*self._pending_states.popleft())
 
     def on_state(self, msg: FleetState) -> None:
-        ids = {r.robot_id for r in msg.robots}
+        robots = received_robots(self, msg)
+        if robots is None:
+            return
+        ids = {r.robot_id for r in robots}
         for rid in ids - set(self._move_subs):
             self._move_subs[rid] = self.create_subscription(
                 GridMove, move_topic(rid), lambda m, rid=rid: self.on_move(rid, m), MOVE_QOS
@@ -108,18 +116,18 @@ class FleetVizNode(Node):
         for rid in set(self._move_subs) - ids:
             self.destroy_subscription(self._move_subs.pop(rid))
         if self.recorder.height is None:
-            self._pending_states.append(msg)
+            self._pending_states.append((msg, robots))
             return
-        self._log_state(msg)
+        self._log_state(msg, robots)
 
-    def _log_state(self, msg: FleetState) -> None:
+    def _log_state(self, msg: FleetState, robots: list[RobotView]) -> None:
         step = int(msg.step)
-        if self.recorder.log_state(step, robot_views(msg), self._stamp(msg.header)):
-            self.get_logger().debug(f"logged step {step}: {len(msg.robots)} robots")
+        if self.recorder.log_state(step, robots, self._stamp(msg.header)):
+            self.get_logger().debug(f"logged step {step}: {len(robots)} robots")
         self.rescue_lines.on_state(
             step,
-            [r.robot_id for r in msg.robots if r.planner == RESCUE],
-            [r.robot_id for r in msg.robots],
+            [r.robot_id for r in robots if r.planner == RESCUE],
+            [r.robot_id for r in robots],
             self._stamp(msg.header),
         )
         # Moves for the next step that came before this state can be drawn now.
@@ -142,14 +150,24 @@ class FleetVizNode(Node):
         if msg.robot_id != topic_robot_id:
             self.get_logger().warning(f"ignored a move for {msg.robot_id!r} on {topic_robot_id}'s topic")
             return
-        step = int(msg.step)
+        self._draw_moves(int(msg.step), {msg.robot_id: int(msg.action)})
+
+    def on_moves(self, msg: FleetMoves) -> None:
+        try:
+            entries = fleet_moves(msg)
+        except InputError as e:
+            self.get_logger().warning(f"ignored {e}")
+            return
+        self._draw_moves(int(msg.step), {rid: action for rid, action, _ in entries})
+
+    def _draw_moves(self, step: int, new: dict[str, int]) -> None:
         moves = self._moves.setdefault(step, {})
-        moves[msg.robot_id] = int(msg.action)
+        moves.update(new)
         for old in [s for s in self._moves if s <= step - MOVES_KEPT]:
             del self._moves[old]
         # Before the map (or the state it starts from) nothing is drawn; the state's arrival draws it.
         drawn = self.recorder.log_moves(step, moves) if self.recorder.height is not None else 0
-        self.get_logger().debug(f"move of {msg.robot_id} for step {step}: {drawn} arrows")
+        self.get_logger().debug(f"{len(new)} moves for step {step}: {drawn} arrows")
 
     def on_exit(self) -> None:
         # No logging here: on SIGINT rclpy's context is already shut down.

@@ -74,18 +74,18 @@ from primal.fleet_resume import fleet_at_end, map_at_end
 from primal.lifelong.tasks import DEFAULT_DRAWN_STEPS, DrawnGoals, GoalSequences, read_tasks
 from primal.occupancy import load_map
 from primal.step_clock import StepClock, Tick
-from primal_msgs.msg import FleetRescue, FleetState, GridMove, RobotState
+from primal_msgs.msg import FleetMoves, FleetRescue, FleetState, GridMove, RobotState
 from primal_msgs.srv import AddRobot, AppendGoals, LoadMap, RemoveRobot, SetGoal
 from primal_ros.interface import (
     ADD_ROBOT_SERVICE,
     APPEND_GOALS_SERVICE,
-    FRAME_ID,
     GET_MAP_SERVICE,
     LOAD_MAP_SERVICE,
     MAP_QOS,
     MAP_TOPIC,
     MOVE_QOS,
     MOVE_SUB_EVENTS,
+    MOVES_TOPIC,
     REMOVE_ROBOT_SERVICE,
     RESCUE_TOPIC,
     SET_GOAL_SERVICE,
@@ -93,7 +93,8 @@ from primal_ros.interface import (
     STATE_TOPIC,
     cell_of,
     command_topic,
-    grid_cell,
+    fleet_moves,
+    fleet_state_msg,
     grid_to_map_msg,
     move_topic,
     report_topic,
@@ -196,6 +197,7 @@ class SimNode(Node):
         self.state_pub = self.create_publisher(FleetState, STATE_TOPIC, STATE_QOS)
         self.create_service(AddRobot, ADD_ROBOT_SERVICE, self.on_add_robot)
         self.create_subscription(FleetRescue, RESCUE_TOPIC, self.on_rescue, STATE_QOS)
+        self.create_subscription(FleetMoves, MOVES_TOPIC, self.on_moves, MOVE_QOS)
         self.create_service(RemoveRobot, REMOVE_ROBOT_SERVICE, self.on_remove_robot)
         self.create_service(SetGoal, SET_GOAL_SERVICE, self.on_set_goal)
         self.create_service(LoadMap, LOAD_MAP_SERVICE, self.on_load_map)
@@ -395,22 +397,44 @@ class SimNode(Node):
     def on_move(self, topic_robot_id: str, msg: GridMove) -> None:
         if self.done_reason is not None:
             return
+        if self._submit(msg.robot_id, msg.step, msg.action, msg.source, topic_robot_id, msg.probabilities):
+            self._moves_arrived(msg.source)
+
+    def on_moves(self, msg: FleetMoves) -> None:
+        if self.done_reason is not None:
+            return
+        try:
+            entries = fleet_moves(msg)
+        except InputError as e:
+            self._reject(str(e))
+            return
+        accepted = [self._submit(rid, msg.step, action, msg.source, None, probs) for rid, action, probs in entries]
+        if any(accepted):
+            self._moves_arrived(msg.source)
+
+    def _submit(self, robot_id, step, action, source, topic_robot_id, probabilities) -> bool:
         try:
             self.sim.submit_move(
-                msg.robot_id,
-                int(msg.step),
-                int(msg.action),
-                msg.source,
+                robot_id,
+                int(step),
+                int(action),
+                source,
                 topic_robot_id=topic_robot_id,
-                probabilities=msg.probabilities,
+                probabilities=probabilities,
             )
         except InputError as e:
-            if len(self._rejected) < REPORTED_PER_TICK:
-                self._rejected.append(str(e))
-            else:
-                self._rejected_more += 1
-            return
-        if msg.source == RESCUE:
+            self._reject(str(e))
+            return False
+        return True
+
+    def _reject(self, line: str) -> None:
+        if len(self._rejected) < REPORTED_PER_TICK:
+            self._rejected.append(line)
+        else:
+            self._rejected_more += 1
+
+    def _moves_arrived(self, source: str) -> None:
+        if source == RESCUE:
             self._rescue_heard_at = time.monotonic()
         if not self.sim.missing_count():
             if self.sim.step >= 1:
@@ -506,27 +530,7 @@ class SimNode(Node):
         return self.done_reason is not None
 
     def _publish_state(self) -> None:
-        msg = FleetState()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = FRAME_ID
-        msg.step = self.sim.step
-        msg.robots = [
-            RobotState(
-                robot_id=r.robot_id,
-                kind=r.kind,
-                cell=grid_cell(r.cell),
-                goal=grid_cell(r.goal),
-                status=r.status,
-                last_action=r.last_action,
-                last_move_failed=r.last_move_failed,
-                steps_on_goal=r.steps_on_goal,
-                goals_reached=r.goals_reached,
-                last_update_step=r.last_update_step,
-                planner=r.planner,
-            )
-            for r in self.sim.state()
-        ]
-        self.state_pub.publish(msg)
+        self.state_pub.publish(fleet_state_msg(self.sim.step, self.sim.state(), self.get_clock().now().to_msg()))
         self._published_at = time.perf_counter()
 
     def _flush_events(self) -> None:
