@@ -123,11 +123,10 @@ def cell_of(msg) -> Cell:
     return (int(msg.x), int(msg.y))
 
 
-def _enum(cls, value: int):
-    try:
-        return cls(int(value))
-    except ValueError:  # a sim newer than this reader: keep the number
-        return int(value)
+# Looked up, not constructed: an Enum call per robot and field is most of reading a 1024-robot state.
+# A value a sim newer than this reader sends stays a number.
+_KINDS = {k.value: k for k in RobotKind}
+_STATUSES = {s.value: s for s in RobotStatus}
 
 
 # FleetState's per-robot arrays, and the Robot/RobotView attribute each one carries.
@@ -179,9 +178,7 @@ def robot_views(msg) -> list[RobotView]:
     InputError when its arrays disagree in length (see :func:`received_robots`)."""
     check_fleet_state(msg)
     return [
-        RobotView(
-            rid, (int(cx), int(cy)), (int(gx), int(gy)), _enum(RobotKind, k), _enum(RobotStatus, s), p, bool(f), int(n)
-        )
+        RobotView(rid, (cx, cy), (gx, gy), _KINDS.get(k, k), _STATUSES.get(s, s), p, f, n)
         for rid, cx, cy, gx, gy, k, s, p, f, n in zip(
             msg.robot_ids,
             msg.cell_x,
