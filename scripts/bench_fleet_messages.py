@@ -36,6 +36,33 @@ def best_ms(fn, repeat: int) -> float:
     return best * 1e3
 
 
+def row(n: int, rng: np.random.Generator, repeat: int) -> str:
+    cells = rng.integers(0, 500, size=(n, 4))
+    robots = [
+        Robot(f"robot_{i}", RobotKind.SIMULATED, (int(c[0]), int(c[1])), (int(c[2]), int(c[3])), 0, planner="primal")
+        for i, c in enumerate(cells)
+    ]
+    raw = serialize_message(fleet_state_msg(7, robots))
+    build = best_ms(lambda: serialize_message(fleet_state_msg(7, robots)), repeat)
+    read = best_ms(lambda: robot_views(deserialize_message(raw, FleetState)), repeat)
+    probs = rng.random((n, 5)).astype(np.float32)
+    decisions = [Decision(r.robot_id, 8, int(a), p) for r, a, p in zip(robots, rng.integers(0, 5, n), probs)]
+
+    def batched():
+        msg = fleet_moves_msg(8, [d.robot_id for d in decisions], [d.action for d in decisions], probs, "primal")
+        fleet_moves(deserialize_message(serialize_message(msg), FleetMoves))
+
+    def per_robot():
+        for d in decisions:
+            msg = deserialize_message(serialize_message(move_msg(d, Time())), GridMove)
+            (msg.robot_id, int(msg.action), msg.probabilities)
+
+    return (
+        f"| {n} | {build:.2f} | {len(raw)} | {read:.2f} | {best_ms(batched, repeat):.2f} | "
+        f"{best_ms(per_robot, max(3, repeat // 5)):.2f} |"
+    )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--counts", type=int, nargs="+", default=[64, 256, 1024, 10000])
@@ -45,32 +72,7 @@ def main() -> int:
     print("| robots | state build+serialize | state bytes | state deserialize+read | FleetMoves | N x GridMove |")
     print("|---:|---:|---:|---:|---:|---:|")
     for n in args.counts:
-        cells = rng.integers(0, 500, size=(n, 4))
-        robots = [
-            Robot(
-                f"robot_{i}", RobotKind.SIMULATED, (int(c[0]), int(c[1])), (int(c[2]), int(c[3])), 0, planner="primal"
-            )
-            for i, c in enumerate(cells)
-        ]
-        raw = serialize_message(fleet_state_msg(7, robots))
-        build = best_ms(lambda: serialize_message(fleet_state_msg(7, robots)), args.repeat)
-        read = best_ms(lambda: robot_views(deserialize_message(raw, FleetState)), args.repeat)
-        probs = rng.random((n, 5)).astype(np.float32)
-        decisions = [Decision(r.robot_id, 8, int(a), p) for r, a, p in zip(robots, rng.integers(0, 5, n), probs)]
-
-        def batched():
-            msg = fleet_moves_msg(8, [d.robot_id for d in decisions], [d.action for d in decisions], probs, "primal")
-            fleet_moves(deserialize_message(serialize_message(msg), FleetMoves))
-
-        def per_robot():
-            for d in decisions:
-                msg = deserialize_message(serialize_message(move_msg(d, Time())), GridMove)
-                (msg.robot_id, int(msg.action), msg.probabilities)
-
-        print(
-            f"| {n} | {build:.2f} | {len(raw)} | {read:.2f} | {best_ms(batched, args.repeat):.2f} | "
-            f"{best_ms(per_robot, max(3, args.repeat // 5)):.2f} |"
-        )
+        print(row(n, rng, args.repeat))
     return 0
 
 
