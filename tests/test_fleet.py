@@ -20,8 +20,8 @@ def grid_from(rows):
 OPEN = grid_from(["....", "....", "...."])  # 4 wide, 3 high
 
 
-def fleet(*robots, seed=0, grid=OPEN, start=True):
-    sim = FleetSim(grid, seed=seed)
+def fleet(*robots, seed=0, grid=OPEN, start=True, **options):
+    sim = FleetSim(grid, seed=seed, **options)
     for rid, cell, goal in robots:
         sim.add_robot(rid, cell, goal)
     if start:
@@ -114,6 +114,20 @@ def test_a_missing_move_is_stay():
     assert b["move"] == "missing" and b["action"] == STAY and b["to"] == b["from"]
     assert sim.robots["b"].cell == (3, 2) and sim.robots["b"].status == RobotStatus.IDLE
     assert sim.summary()["missing_moves"] == 1 and sim.summary()["robots"][1]["missing_moves"] == 1
+
+
+def test_a_robot_silent_for_steps_in_a_row_shows_stale_until_its_planner_answers():
+    sim = fleet(("a", (0, 0), (2, 0)), ("b", (3, 2), (3, 0)), stale_after_missing=2)
+    statuses = []
+    for step, b_moves in enumerate([True, False, True, False, False, False, True], 1):
+        sim.submit_move("a", step, STAY)
+        if b_moves:
+            sim.submit_move("b", step, STAY)
+        sim.advance()
+        statuses.append(sim.robots["b"].status)
+    stale = RobotStatus.STALE
+    assert [s == stale for s in statuses] == [False, False, False, False, True, True, False], statuses
+    assert sim.robots["b"].cell == (3, 2) and sim.robots["a"].status == RobotStatus.IDLE
 
 
 def test_failed_move_stays_and_head_on_robots_never_swap():

@@ -119,6 +119,12 @@ SIM_NODE = {
         1.0, "longest wait for the robots' moves of a step; a missing move is STAY", **_NON_NEGATIVE
     ),
     "step_period_s": Param(0.0, "shortest time between two steps", **_NON_NEGATIVE),
+    "stale_after_missing": Param(
+        3,
+        "a robot whose planner sent no move for this many steps in a row shows STALE until it answers "
+        "(cut off or dead); 0: never",
+        low=0,
+    ),
     "wait_for_planners_s": Param(30.0, "longest wait for every robot's first move (before step 1)", **_NON_NEGATIVE),
     "wait_for_subscribers": Param(
         "",

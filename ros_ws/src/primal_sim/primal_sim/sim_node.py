@@ -123,7 +123,12 @@ class SimNode(Node):
         self._check_parameters(p)
         self.params = p
         grid_map = load_map(p["map_path"], p["resolution"])
-        self.sim = FleetSim(grid_map.grid, seed=p["seed"], step_resolution=p["step_resolution"])
+        self.sim = FleetSim(
+            grid_map.grid,
+            seed=p["seed"],
+            step_resolution=p["step_resolution"],
+            stale_after_missing=p["stale_after_missing"],
+        )
         specs = []  # (spec, the file it came from)
         if p["scen_path"]:
             scen = robots_from_scen(p["scen_path"], grid_map.grid, p["agents"] or None, p["robot_id_prefix"])

@@ -127,6 +127,7 @@ class Robot:
     moves: int = 0  # executed moves
     failed_moves: int = 0
     missing_moves: int = 0  # steps it was expected to move for and sent nothing
+    missing_streak: int = 0  # of those, the steps in a row up to the last one
     first_missing_step: int | None = None  # the first and last of those steps (None: none)
     last_missing_step: int | None = None
     reached_goal_step: int | None = None  # on its goal since this step (None: not on it)
@@ -139,9 +140,13 @@ class Robot:
     at_arrival: tuple[int, int] | None = None  # (policy_steps, decided_steps) when it reached its goal
     goals_reached: int = 0  # lifelong mode: goals counted by the lifelong rule
 
-    def update_status(self) -> None:
+    def update_status(self, stale_after_missing: int = 0) -> None:
+        """``stale_after_missing``: a robot whose planner sent nothing for this many steps in a row shows
+        STALE until it answers (0: never), as a bridged robot without reports does."""
         if self.held is not None:
             self.status = self.held
+        elif stale_after_missing and self.missing_streak >= stale_after_missing:
+            self.status = RobotStatus.STALE
         elif self.cell == self.goal:
             self.status = RobotStatus.ON_GOAL
         elif self.last_move_failed:

@@ -54,12 +54,21 @@ class FleetSim:
     never taken back.
     """
 
-    def __init__(self, grid: np.ndarray, seed: int | None = None, step_resolution: str = "random_order"):
+    def __init__(
+        self,
+        grid: np.ndarray,
+        seed: int | None = None,
+        step_resolution: str = "random_order",
+        stale_after_missing: int = 0,
+    ):
+        """``stale_after_missing``: a robot whose move is missing this many steps in a row shows STALE
+        until its planner answers (a planner cut off or dead; 0: never)."""
         if step_resolution not in STEP_RESOLUTIONS:
             raise ValueError(f"step_resolution {step_resolution!r} is not one of {STEP_RESOLUTIONS}")
         self.grid = np.asarray(grid, dtype=bool)
         self.seed = seed
         self.step_resolution = step_resolution
+        self.stale_after_missing = stale_after_missing
         self._shield: StepShield | None = None  # rebuilt when the robots or the map change
         self._shield_ids: list[str] = []
         self.world = GridWorld(self.grid, [], [], rng=np.random.default_rng(seed))
@@ -152,7 +161,7 @@ class FleetSim:
         )
         if cell == goal:
             robot.reached_goal_step = robot.since_step
-        robot.update_status()
+        robot.update_status(self.stale_after_missing)
         self.robots[robot_id] = robot
         self._events.append(
             {
@@ -200,7 +209,7 @@ class FleetSim:
         self.world.goals[self._ids.index(robot.robot_id)] = goal
         robot.reached_goal_step = self.step if robot.cell == goal else None
         robot.steps_on_goal = 0
-        robot.update_status()
+        robot.update_status(self.stale_after_missing)
 
     # --- lifelong mode ------------------------------------------------------------------
     def set_lifelong(self, goals: GoalSource, steps: int) -> None:
@@ -439,9 +448,11 @@ class FleetSim:
                 robot.policy_steps += move is not None and move.source != RESCUE
             if move is not None:
                 robot.planner = move.source
+                robot.missing_streak = 0
                 status = "accepted"
             elif rid in expected:
                 robot.missing_moves += 1
+                robot.missing_streak += 1
                 if robot.first_missing_step is None:
                     robot.first_missing_step = self.step
                 robot.last_missing_step = self.step
@@ -458,7 +469,7 @@ class FleetSim:
             else:
                 robot.steps_on_goal = 0
                 robot.reached_goal_step = None
-            robot.update_status()
+            robot.update_status(self.stale_after_missing)
             records.append(
                 {
                     "robot_id": rid,
@@ -627,7 +638,7 @@ class FleetSim:
         if robot.held == status:
             return
         robot.held = RobotStatus(status)
-        robot.update_status()
+        robot.update_status(self.stale_after_missing)
         self._events.append(
             {
                 "event": "hold",
@@ -646,7 +657,7 @@ class FleetSim:
         if robot.held is None or robot_id in self._map_lost:
             return
         robot.held = None
-        robot.update_status()
+        robot.update_status(self.stale_after_missing)
         self._events.append(
             {"event": "release", "step": self.step, "robot_id": robot_id, "cell": cell_dict(robot.cell)}
         )
