@@ -25,6 +25,7 @@ setup(
     entry_points={
         "console_scripts": [
             "planner_node = primal_planner.planner_node:main",
+            "planner_container = primal_planner.planner_container:main",
             "fleet_planner_node = primal_planner.fleet_planner_node:main",
             "rescue_planner = primal_planner.rescue_node:main",
         ]

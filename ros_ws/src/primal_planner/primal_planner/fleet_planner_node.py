@@ -16,12 +16,10 @@ from __future__ import annotations
 
 import sys
 
-from primal.errors import InputError
-from primal.fleet import check_robot_id
 from primal_ros.interface import run_node
 from primal_ros.parameters import FLEET_PLANNER_NODE
 
-from .policy_node import PolicyPlannerNode
+from .policy_node import PolicyPlannerNode, distinct_robot_ids, robot_id_list
 
 
 class FleetPlannerNode(PolicyPlannerNode):
@@ -29,18 +27,12 @@ class FleetPlannerNode(PolicyPlannerNode):
         super().__init__("fleet_planner_node", FLEET_PLANNER_NODE, **kwargs)
 
     def setup_robots(self) -> None:
-        value = self.p["robot_ids"]
-        if isinstance(value, str):
-            value = [v.strip() for v in value.split(",") if v.strip()]
-        if not isinstance(value, (list, tuple)) or not value or not all(isinstance(v, str) for v in value):
-            raise InputError("robot_ids", f"must be 'all' or a non-empty list of robot ids, got {value!r}")
-        if list(value) == ["all"]:
+        value = robot_id_list(self.p["robot_ids"], "'all' or a non-empty list of robot ids")
+        if value == ["all"]:
             self.robot_ids = None
             self.get_logger().info("planning for every robot in the fleet state")
         else:
-            if len(set(value)) != len(value):
-                raise InputError("robot_ids", "lists a robot twice")
-            self.robot_ids = frozenset(check_robot_id(v) for v in value)
+            self.robot_ids = frozenset(distinct_robot_ids(value))
             if not self.p["batched_moves"]:
                 for rid in value:
                     self.publisher(rid)

@@ -19,8 +19,8 @@ from .policy_node import PolicyPlannerNode
 
 
 class PlannerNode(PolicyPlannerNode):
-    def __init__(self, **kwargs):
-        super().__init__("planner_node", PLANNER_NODE, **kwargs)
+    def __init__(self, node_name: str = "planner_node", **kwargs):
+        super().__init__(node_name, PLANNER_NODE, **kwargs)
 
     def setup_robots(self) -> None:
         robot_id = self.p["robot_id"]

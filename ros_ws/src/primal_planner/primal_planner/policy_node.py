@@ -1,4 +1,4 @@
-"""What the two planner nodes share: model parameters, the map, fleet state in, moves out (a GridMove per
+"""What the planner nodes share: model parameters, the map, fleet state in, moves out (a GridMove per
 robot, or one FleetMoves for all the node's robots)."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from nav_msgs.srv import GetMap
 from rclpy.node import Node
 
 from primal.errors import InputError
-from primal.fleet import RESCUE, STEP_RESOLUTIONS, RobotView
+from primal.fleet import RESCUE, STEP_RESOLUTIONS, RobotView, check_robot_id
 from primal.policy.fleet_decider import Decision, FleetDecider
 from primal_msgs.msg import FleetMoves, FleetState, GridMove
 from primal_ros.interface import (
@@ -29,6 +29,35 @@ from primal_ros.interface import (
     received_robots,
 )
 from primal_ros.parameters import declare
+
+# Each model file's network, loaded once per process: the nodes of a planner_container share it (each node
+# keeps its own PolicyRunner, so its own robots' LSTM state).
+_networks: dict[str, tuple] = {}
+
+
+def shared_model(path: str):
+    """(network, metadata) of a model file, loaded on its first use in this process."""
+    from primal.policy.model_io import load_model
+
+    if path not in _networks:
+        _networks[path] = load_model(path)
+    return _networks[path]
+
+
+def robot_id_list(value, expected: str) -> list[str]:
+    """A ``robot_ids`` parameter as a list: a list of strings, or one comma-separated string."""
+    if isinstance(value, str):
+        value = [v.strip() for v in value.split(",") if v.strip()]
+    if not isinstance(value, (list, tuple)) or not value or not all(isinstance(v, str) for v in value):
+        raise InputError("robot_ids", f"must be {expected}, got {value!r}")
+    return list(value)
+
+
+def distinct_robot_ids(ids: list[str]) -> list[str]:
+    """``ids`` once each, every one a valid robot id (else InputError)."""
+    if len(set(ids)) != len(ids):
+        raise InputError("robot_ids", "lists a robot twice")
+    return [check_robot_id(rid) for rid in ids]
 
 
 def move_msg(decision: Decision, stamp, source: str = "primal") -> GridMove:
@@ -77,14 +106,14 @@ class PolicyPlannerNode(Node):
     def _load_runner(self):
         import torch
 
-        from primal.policy.model_io import default_model_path, load_model
+        from primal.policy.model_io import default_model_path
         from primal.policy.rollout import DECISION_MODES, PolicyRunner
 
         threads = self.p["torch_threads"]
         if threads:
             torch.set_num_threads(threads)
         path = self.p["model_path"] or str(default_model_path())
-        net, meta = load_model(path)
+        net, meta = shared_model(path)
         mode = self.p["decision_mode"] or None  # None: the model's decision rule
         if mode is not None and mode not in DECISION_MODES:
             raise InputError("decision_mode", f"must be one of {DECISION_MODES}, got {mode!r}")

@@ -290,37 +290,42 @@ def grid_cell(cell: Cell):
 
 
 def run_node(make_node, name: str, args=None) -> int:
-    """ros2/demos-style main: init, build the node, spin, clean shutdown; returns the exit status.
+    """ros2/demos-style main: init, build the node (or nodes), spin, clean shutdown; returns the exit status.
 
-    ``make_node()`` may raise InputError (a bad parameter, map or model) or
-    rclpy's parameter and name errors: logged in one line, exit status 2.  A
-    node with a ``finished`` future spins until it completes (the sim ends its
-    episode so); one with an ``on_exit`` method has it called before it is
-    destroyed.
+    ``make_node()`` returns a node, or an iterable of nodes that one executor spins together (several
+    nodes in one process; a generator's nodes made before one fails are destroyed too).  It may raise
+    InputError (a bad parameter, map or model) or rclpy's parameter and name errors: logged in one line,
+    exit status 2.  Nodes with a ``finished`` future spin until every one completes (the sim ends its
+    episode so); one with an ``on_exit`` method has it called before it is destroyed.
     """
     import rclpy
     from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.impl.implementation_singleton import rclpy_implementation
+    from rclpy.node import Node
 
     RCLError = rclpy_implementation.RCLError
 
     from primal.errors import InputError
 
     rclpy.init(args=args)
-    node = None
+    nodes: list = []
     executor = None
     rc = 0
     try:
-        node = make_node()
+        made = make_node()
+        for node in [made] if isinstance(made, Node) else made:
+            nodes.append(node)
         executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        finished = getattr(node, "finished", None)
-        if finished is not None:
+        for node in nodes:
+            executor.add_node(node)
+        finished = [f for f in (getattr(node, "finished", None) for node in nodes) if f is not None]
+        if finished:
             # Not spin_until_future_complete: this rclpy adds a done callback to the future on every spin
             # (ros2/rclpy#1371), a leak of ~250 B per callback run: 70 KB a step in a 256-robot sim.
-            finished.add_done_callback(lambda _: executor.wake())
-            while not finished.done():
+            for f in finished:
+                f.add_done_callback(lambda _: executor.wake())
+            while not all(f.done() for f in finished):
                 executor.spin_once()
         else:
             executor.spin()
@@ -335,7 +340,7 @@ def run_node(make_node, name: str, args=None) -> int:
         if rclpy.ok():
             raise
     finally:
-        if node is not None:
+        for node in nodes:
             on_exit = getattr(node, "on_exit", None)
             if on_exit is not None:
                 on_exit()

@@ -183,6 +183,14 @@ PLANNER_NODE = {
     "robot_id": Param("", "the robot this planner decides for (required)"),
     **POLICY,
 }
+# planner_container: its own parameter; its planner nodes read PLANNER_NODE's from the same --ros-args.
+PLANNER_CONTAINER = {
+    "robot_ids": Param(
+        "",
+        "robots to plan for, one planner node planner_<robot_id> each (a list, or comma-separated; required)",
+        dynamic_typing=True,
+    ),
+}
 FLEET_PLANNER_NODE = {
     # Dynamic typing so that both `robot_ids:=all` (a string) and a list are accepted.
     "robot_ids": Param("all", "robot ids to plan for (a list, or 'all' robots in fleet/state)", dynamic_typing=True),
@@ -265,6 +273,7 @@ FLEET_VIZ = {
 NODES = {
     "sim_node": SIM_NODE,
     "planner_node": PLANNER_NODE,
+    "planner_container": PLANNER_CONTAINER,
     "fleet_planner_node": FLEET_PLANNER_NODE,
     "rescue_planner": RESCUE_PLANNER,
     "agv_bridge": AGV_BRIDGE,
