@@ -5,12 +5,24 @@ For each robot count a random scene (square map, 10% obstacles, side
 ``max(20, 5 * sqrt(N))`` so density stays similar) runs through
 ``fleet_bringup`` for ``--steps`` steps; ``sim_node`` times every step from
 publishing state k to receiving the last expected move for k + 1 (the
-summary's ``step_latency``).  Per-robot planner processes run only for the
-counts in ``--per-robot`` (each process loads torch: a few dozen is the limit
-on a small machine); the batched fleet planner runs for every count.
+summary's ``step_latency``).  The batched fleet planner runs for the counts in
+``--counts``; one planner node per robot for those in ``--per-robot``, their
+nodes ``K`` to a ``planner_container`` process for each ``K`` of
+``--per-process`` (1: a ``planner_node`` process each, as on real robots; each
+loads torch, so a few dozen is the limit on a small machine).  The planners'
+processes and their resident memory (the sum of their RSS, from /proc) are
+sampled while the fleet steps, and the table gives the largest sum.
 
     source scripts/env.sh
-    python scripts/bench_fleet_latency.py --counts 8 64 256 1024 --per-robot 8
+    python scripts/bench_fleet_latency.py                      # 32 and 128 per-robot nodes grouped; fleet 64-1024
+    python scripts/bench_fleet_latency.py --counts --per-robot 32 --per-process 1 16
+
+Profile a container (the planners' side of a step), e.g. 128 nodes in one process beside the sim:
+
+    python -m cProfile -o /tmp/container.prof \
+        ros_ws/install/primal_planner/lib/primal_planner/planner_container --ros-args -p robot_ids:="[robot_0, ...]"
+    # with sim_node (map/scen of scene() below) in another shell; SIGINT the container, then
+    python -c "import pstats; pstats.Stats('/tmp/container.prof').sort_stats('cumtime').print_stats(30)"
 
 Respects ROS_DOMAIN_ID; give it a domain of its own if other ROS runs share the machine.
 """
@@ -28,12 +40,31 @@ import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "ros_ws" / "src" / "primal"))
 
 from primal.instances import place_agents, random_grid  # noqa: E402
 from primal.movingai import write_map, write_scen  # noqa: E402
+from primal_bringup.supervisor import EventLogTail  # noqa: E402
+
+PLANNER_EXECUTABLES = {"planner_node", "planner_container", "fleet_planner_node"}
+POLL_S = 0.2
+DEFAULT_PER_PROCESS = 64
+
+
+def planner_memory(bringup: psutil.Process) -> tuple[int, int]:
+    """(planner processes, the sum of their resident memory in bytes) among fleet_bringup's children."""
+    count = rss = 0
+    for child in bringup.children():
+        try:
+            if PLANNER_EXECUTABLES.intersection(os.path.basename(a) for a in child.cmdline()[:2]):
+                rss += child.memory_info().rss
+                count += 1
+        except psutil.NoSuchProcess:
+            pass  # it exited between the listing and the reading
+    return count, rss
 
 
 def scene(directory: Path, n: int, seed: int) -> tuple[Path, Path, int]:
@@ -58,9 +89,10 @@ def run(
     n: int,
     steps: int,
     fleet_planner: bool,
+    per_process: int,
     summary_path: Path,
     timeout_s: float,
-) -> tuple[dict | None, float, str]:
+) -> tuple[dict | None, float, str, tuple[int, int]]:
     cmd = [
         str(bringup),
         "--map",
@@ -78,22 +110,55 @@ def run(
         "--wait-for-planners",
         str(timeout_s),
     ]
+    events = summary_path.with_suffix(".jsonl")
+    cmd += ["--event-log", str(events)]
     if fleet_planner:
         cmd.append("--fleet-planner")
+    else:
+        cmd += ["--planners-per-process", str(per_process)]
+    tail = EventLogTail(str(events))
+    memory = (0, 0)
     t0 = time.monotonic()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s + 120)
-    wall = time.monotonic() - t0
+    with tempfile.TemporaryFile("w+") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, text=True)
+        bringup = psutil.Process(proc.pid)
+        while proc.poll() is None:
+            if time.monotonic() - t0 > timeout_s + 120:
+                proc.kill()
+            tail.poll()
+            if tail.step:  # stepping: every planner is up and has its model
+                memory = max(memory, planner_memory(bringup), key=lambda m: m[1])
+            time.sleep(POLL_S)
+        wall = time.monotonic() - t0
+        out.seek(0)
+        output = out.read()
     if proc.returncode != 0 or not summary_path.exists():
-        tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-5:])
-        return None, wall, f"exit {proc.returncode}: {tail}"
-    return json.loads(summary_path.read_text()), wall, ""
+        last = "\n".join(output.splitlines()[-5:])
+        return None, wall, f"exit {proc.returncode}: {last}", memory
+    return json.loads(summary_path.read_text()), wall, "", memory
+
+
+def per_robot_label(n: int, per_process: int) -> str:
+    if per_process == 1:
+        return f"{n} x planner_node"
+    return f"{n} planner nodes, {per_process} per planner_container"
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--counts", type=int, nargs="+", default=[8, 64, 256, 1024])
     parser.add_argument(
-        "--per-robot", type=int, nargs="*", default=[8], help="counts also run with one planner_node process per robot"
+        "--counts", type=int, nargs="*", default=[64, 256, 1024], help="robot counts run with the fleet planner"
+    )
+    parser.add_argument(
+        "--per-robot", type=int, nargs="*", default=[32, 128], help="robot counts run with one planner node per robot"
+    )
+    parser.add_argument(
+        "--per-process",
+        type=int,
+        nargs="+",
+        default=[DEFAULT_PER_PROCESS],
+        metavar="K",
+        help="per-robot rows: planner nodes per process, one row each (1: a planner_node process per robot)",
     )
     parser.add_argument("--steps", type=int, default=30, help="steps per run (the first one is not timed)")
     parser.add_argument("--seed", type=int, default=0)
@@ -107,40 +172,44 @@ def main() -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         tmp = Path(tmp)
-        for n in args.counts:
+        for n in sorted(set(args.counts) | set(args.per_robot)):
             map_path, scen_path, side = scene(tmp, n, args.seed)
-            modes = ([False] if n in args.per_robot else []) + [True]
-            for fleet_planner in modes:
-                label = "fleet_planner_node" if fleet_planner else f"{n} x planner_node"
+            modes = [(False, k) for k in args.per_process if n in args.per_robot] + [(True, 0)] * (n in args.counts)
+            for fleet_planner, k in modes:
+                label = "fleet_planner_node" if fleet_planner else per_robot_label(n, k)
                 print(f"running {n} robots on {side}x{side} with {label} ...", file=sys.stderr, flush=True)
-                summary, wall, error = run(
+                summary, wall, error, memory = run(
                     bringup,
                     map_path,
                     scen_path,
                     n,
                     args.steps,
                     fleet_planner,
-                    tmp / f"summary-{n}-{int(fleet_planner)}.json",
+                    k,
+                    tmp / f"summary-{n}-{k}.json",
                     args.timeout,
                 )
-                rows.append((n, side, label, summary, wall, error))
+                rows.append((n, side, label, summary, wall, error, memory))
 
     print(
         f"\nstep latency, state k published -> last move for k+1 received by sim_node "
         f"({os.cpu_count()} CPUs, {args.steps} steps per run, step 0 not timed)\n"
     )
-    print("| robots | map | planners | steps timed | median ms | p90 ms | max ms | timed out | run wall s |")
-    print("|---:|---|---|---:|---:|---:|---:|---:|---:|")
-    for n, side, label, summary, wall, error in rows:
+    print(
+        "| robots | map | planners | steps timed | median ms | p90 ms | max ms | timed out "
+        "| planner processes | planner RSS MiB | run wall s |"
+    )
+    print("|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for n, side, label, summary, wall, error, (procs, rss) in rows:
         if summary is None:
             failure = error.splitlines()[0] if error else "?"
-            print(f"| {n} | {side}x{side} | {label} | failed: {failure} | | | | | {wall:.1f} |")
+            print(f"| {n} | {side}x{side} | {label} | failed: {failure} | | | | | | | {wall:.1f} |")
             continue
         lat = summary["step_latency"]
         cells = [f"{lat[k]:.1f}" if k in lat else "-" for k in ("median_ms", "p90_ms", "max_ms")]
         print(
             f"| {n} | {side}x{side} | {label} | {lat['steps']} | {' | '.join(cells)} | "
-            f"{lat['timed_out_steps']} | {wall:.1f} |"
+            f"{lat['timed_out_steps']} | {procs} | {rss / 2**20:.0f} | {wall:.1f} |"
         )
     return 0 if all(r[3] is not None for r in rows) else 1
 

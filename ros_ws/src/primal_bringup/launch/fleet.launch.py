@@ -4,8 +4,9 @@
     ros2 launch primal_bringup fleet.launch.py map:=... scen:=... fleet_planner:=true summary:=/tmp/summary.json
     ros2 launch primal_bringup fleet.launch.py map:=... tasks:=tasks.json lifelong_steps:=128
 
-sim_node, and one planner_node per robot (or one fleet_planner_node with
-``fleet_planner:=true``), with the parameters fleet_bringup gives them
+sim_node, and one planner_node per robot (``planners_per_process:=K``: the
+per-robot planner nodes K to a planner_container process; or one
+fleet_planner_node with ``fleet_planner:=true``), with the parameters fleet_bringup gives them
 (``primal_bringup.bringup.node_parameters``); the launch ends when the sim ends
 its episode.  Planners, bridges and emulated AGVs that exit are restarted after
 ``respawn_delay`` seconds (``respawn:=false``: not); the sim is not (a restarted
@@ -48,6 +49,7 @@ ARGUMENTS = {
     "step_timeout": (str(SIM_NODE["step_timeout_s"].default), SIM_NODE["step_timeout_s"].description + ", seconds"),
     "step_resolution": (SIM_NODE["step_resolution"].default, SIM_NODE["step_resolution"].description),
     "fleet_planner": ("false", "one batched fleet_planner_node instead of one planner_node per robot"),
+    "planners_per_process": ("1", "per-robot planner nodes per planner_container process (1: a planner_node each)"),
     "physical": ("0", "the first K robots are physical: an emulated_agv and an agv_bridge each"),
     "rescue": ("false", "run the rescue planner: LaCAM finishes the scene when the policy stalls"),
     "stall_steps": (
@@ -64,7 +66,14 @@ ARGUMENTS = {
 
 
 def _nodes(context):
-    from primal_bringup.bringup import DDS_PROFILE_ENV, dds_profile, node_executable, node_parameters
+    from primal_bringup.bringup import (
+        DDS_PROFILE_ENV,
+        container_arguments,
+        dds_profile,
+        is_container,
+        node_executable,
+        node_parameters,
+    )
 
     arg = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
     nodes = node_parameters(
@@ -72,6 +81,7 @@ def _nodes(context):
         arg["scen"],
         int(arg["agents"]),
         fleet_planner=arg["fleet_planner"].lower() in ("true", "1"),
+        planners_per_process=int(arg["planners_per_process"]),
         max_steps=int(arg["max_steps"]),
         seed=int(arg["seed"]),
         model_path=arg["model"],
@@ -96,11 +106,14 @@ def _nodes(context):
         output="screen",
     )
     respawn = arg["respawn"].lower() in ("true", "1")
+    # A container's node goes unnamed here (its own remap names it), so launch_ros gives its parameters to
+    # every node of its process.
     planners = [
         Node(
             package=node_executable(name)[0],
             executable=node_executable(name)[1],
-            name=name,
+            name=None if is_container(name) else name,
+            ros_arguments=container_arguments(name) if is_container(name) else None,
             parameters=[params],
             output="screen",
             respawn=respawn,

@@ -1,7 +1,9 @@
 """``fleet_bringup``: a whole scene with one command, stopped cleanly.
 
 Starts ``sim_node`` and one ``planner_node`` process per robot (as on real
-robots), or one batched ``fleet_planner_node`` with ``--fleet-planner``, and
+robots; ``--planners-per-process K``: the per-robot planner nodes K to a
+``planner_container`` process), or one batched ``fleet_planner_node`` with
+``--fleet-planner``, and
 with ``--rescue`` the ``rescue_planner`` (LaCAM takes over when the policy
 stalls; should it die, the scene goes on: the sim hands its robots back after
 ``--rescue-timeout``); waits for the sim to end its episode, then stops the
@@ -52,6 +54,9 @@ from primal_ros.interface import grid_cell
 from primal_ros.parameters import RESCUE_PLANNER, SIM_NODE
 
 RESCUE_NODE = "rescue_planner"
+CONTAINER = "planner_container"
+# Its processes' names: no planner_<robot_id> can start so.
+CONTAINER_PREFIX = "planners_"
 # A scene starts every planner process at once; each loads torch and the model, which on a busy machine takes
 # longer than the sim's own default wait (SIM_NODE), so the bring-up gives its sim this long.
 WAIT_FOR_PLANNERS_S = 60.0
@@ -71,6 +76,7 @@ def node_parameters(
     agents: int = 0,
     *,
     fleet_planner: bool = False,
+    planners_per_process: int = 1,
     max_steps: int = SIM_NODE["max_steps"].default,
     seed: int = 0,
     model_path: str = "",
@@ -95,7 +101,9 @@ def node_parameters(
     """``{node name: parameters}`` of every node of a scene; the scene is checked first (InputError).
 
     Shared by ``fleet_bringup`` and ``launch/fleet.launch.py``.  Planner nodes
-    are named ``planner_<robot_id>``; with ``rescue`` a ``rescue_planner`` node joins them.
+    are named ``planner_<robot_id>``; with ``planners_per_process`` K > 1 they run K to a process, as
+    ``planners_<i>`` entries (planner_container processes) (robots ``robot_ids``) whose parameters are their process's
+    (:func:`container_arguments`).  With ``rescue`` a ``rescue_planner`` node joins them.
     The first ``physical`` robots get ``emulated_agv_<robot_id>`` and
     ``agv_bridge_<robot_id>`` nodes (executables: :func:`node_executable`).
     With ``recorded`` the sim's step 1 waits for ``fleet_viz`` too (the recording starts at state 0).
@@ -117,6 +125,10 @@ def node_parameters(
         raise InputError("--steps", "is the length of a lifelong scene: needs --tasks or --lifelong")
     if not 0 <= physical <= len(ids):
         raise InputError("--physical", f"{physical} physical robots asked for, the scene has {len(ids)}")
+    if not planners_per_process >= 1:
+        raise InputError("--planners-per-process", f"must be >= 1, got {planners_per_process}")
+    if fleet_planner and planners_per_process > 1:
+        raise InputError("--planners-per-process", "groups per-robot planners: not with --fleet-planner")
     if step_resolution not in STEP_RESOLUTIONS:
         raise InputError("--step-resolution", f"must be one of {', '.join(STEP_RESOLUTIONS)}, got {step_resolution!r}")
     policy = {
@@ -163,6 +175,11 @@ def node_parameters(
         nodes[f"agv_bridge_{rid}"] = {"robot_id": rid}
     if fleet_planner:
         nodes["fleet_planner_node"] = {"robot_ids": ids, **policy}
+    elif planners_per_process > 1:
+        k = planners_per_process
+        nodes.update(
+            {f"{CONTAINER_PREFIX}{i // k}": {"robot_ids": ids[i : i + k], **policy} for i in range(0, len(ids), k)}
+        )
     else:
         nodes.update({f"planner_{rid}": {"robot_id": rid, **policy} for rid in ids})
     if rescue:
@@ -181,6 +198,7 @@ def agv_start(cell: tuple[int, int], resolution: float) -> dict[str, float]:
 _EXECUTABLES = {
     "sim_node": ("primal_sim", "sim_node"),
     "fleet_planner_node": ("primal_planner", "fleet_planner_node"),
+    CONTAINER_PREFIX: ("primal_planner", CONTAINER),
     RESCUE_NODE: ("primal_planner", RESCUE_NODE),
     "emulated_agv_": ("primal_sim", "emulated_agv"),
     "agv_bridge_": ("primal_sim", "agv_bridge"),
@@ -195,9 +213,23 @@ def node_executable(node_name: str) -> tuple[str, str]:
     return ("primal_planner", "planner_node")
 
 
-def is_planner(node_name: str) -> bool:
-    """Whether a node of :func:`node_parameters` is one robot's planner_node."""
-    return node_executable(node_name) == ("primal_planner", "planner_node")
+def planned_robots(nodes: dict[str, dict]) -> int:
+    """How many robots the policy planners of :func:`node_parameters` decide for."""
+    policy = {("primal_planner", exe) for exe in ("planner_node", CONTAINER, "fleet_planner_node")}
+    return sum(
+        len(p["robot_ids"]) if "robot_ids" in p else 1 for name, p in nodes.items() if node_executable(name) in policy
+    )
+
+
+def is_container(node_name: str) -> bool:
+    return node_executable(node_name) == _EXECUTABLES[CONTAINER_PREFIX]
+
+
+def container_arguments(node_name: str) -> list[str]:
+    """The ROS arguments that name a planner_container process's own node.  Its parameters go to every node
+    of the process (a ``/**`` section, or launch_ros's file for a node it does not name); a bare
+    ``__node:=`` remap would rename all of them."""
+    return ["-r", f"{CONTAINER}:__node:={node_name}"]
 
 
 def parse_join(text: str) -> tuple[int, str, tuple[int, int], tuple[tuple[int, int], ...]]:
@@ -257,6 +289,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rrd", metavar="OUT.rrd", help="write a Rerun recording of the run (fleet_viz, headless)")
     p.add_argument("--headless", action="store_true", help="no viewer window (the only mode)")
     p.add_argument("--fleet-planner", action="store_true", help="one batched fleet planner instead of one per robot")
+    p.add_argument(
+        "--planners-per-process",
+        type=int,
+        default=1,
+        metavar="K",
+        help="run the per-robot planner nodes K to a planner_container process (default 1: a process each)",
+    )
     p.add_argument("--model", default="", metavar="PATH", help="model file (default: the shipped model)")
     p.add_argument(
         "--decision-mode", choices=("greedy", "sample"), default="", help="default: the model's own, else greedy"
@@ -418,6 +457,7 @@ def main(argv=None) -> int:
                 args.scen,
                 args.agents,
                 fleet_planner=args.fleet_planner,
+                planners_per_process=args.planners_per_process,
                 max_steps=args.max_steps,
                 seed=args.seed,
                 model_path=os.path.abspath(args.model) if args.model else "",
@@ -450,15 +490,21 @@ def main(argv=None) -> int:
         os.environ.setdefault(DDS_PROFILE_ENV, dds_profile())
         import yaml
 
-        params_file = os.path.join(tmp, "params.yaml")
-        with open(params_file, "w", encoding="utf-8") as f:
-            yaml.safe_dump({name: {"ros__parameters": p} for name, p in nodes.items()}, f)
+        def write_params(path: str, sections: dict) -> str:
+            with open(path, "w", encoding="utf-8") as f:
+                yaml.safe_dump({name: {"ros__parameters": p} for name, p in sections.items()}, f)
+            return path
+
+        params_file = write_params(os.path.join(tmp, "params.yaml"), nodes)
 
         stop_signal = []
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda signum, frame: stop_signal.append(signum))
 
         def command(exe: str, node_name: str, *params: str) -> list[str]:
+            if is_container(node_name):
+                own = write_params(os.path.join(tmp, f"{node_name}.yaml"), {"/**": nodes[node_name]})
+                return [exe, "--ros-args", *container_arguments(node_name), "--params-file", own]
             cmd = [exe, "--ros-args", "-r", f"__node:={node_name}", "--params-file", params_file]
             return cmd + [a for p in params for a in ("-p", p)]
 
@@ -493,10 +539,10 @@ def main(argv=None) -> int:
                 sup.start(name, command(exes[name], name))
         sup.start("sim_node", command(exes["sim_node"], "sim_node"), finishes=True)
         agv_nodes = 2 * args.physical
-        robots = len(nodes["fleet_planner_node"]["robot_ids"]) if args.fleet_planner else sum(map(is_planner, nodes))
         say(
             f"started sim_node and {len(nodes) - 1 - args.rescue - agv_nodes} planner process(es) "
-            f"for {robots} robots"
+            f"for {planned_robots(nodes)} robots"
+            + (f" ({args.planners_per_process} planner nodes per {CONTAINER})" if args.planners_per_process > 1 else "")
             + (" and the rescue planner" if args.rescue else "")
             + (f"; {args.physical} of them physical (emulated_agv + agv_bridge)" if args.physical else "")
         )
