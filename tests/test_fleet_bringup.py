@@ -70,6 +70,18 @@ def test_fleet_planner_decides_as_the_per_robot_planners(ros_processes, tmp_path
     assert steps == reference[0]
 
 
+def test_planner_nodes_grouped_in_containers_decide_as_one_process_each(ros_processes, tmp_path, reference):
+    """8 planner nodes, 3 to a planner_container process (3, 3 and 2): the same steps as the per-robot
+    processes and the fleet planner (both equal the reference, tests above)."""
+    proc, summary, steps = run_bringup(ros_processes, tmp_path, "--planners-per-process", "3")
+    assert "started sim_node and 3 planner process(es) for 8 robots (3 planner nodes per planner_container)" in (
+        proc.stdout()
+    )
+    assert_all_on_goal(summary)
+    assert steps == reference[0]
+    assert summary["robots"] == reference[1]["robots"]
+
+
 def test_sigint_stops_every_process_of_the_scene(ros_node, ros_executor, ros_processes, tmp_path):
     import psutil
 
@@ -125,6 +137,8 @@ def test_physical_robots_and_bad_scenes_fail_cleanly(ros_processes, tmp_path):
         (["--map", tmp_path / "none.map"], "none.map: no such file"),
         (["--join", "robot_9:1,1:2,2:3,3@5"], "--join: several goals need a lifelong scene"),
         (["--join", "robot_9:1,1@5"], "expected ID:X,Y:GX,GY[:GX,GY...]@STEP"),
+        (["--planners-per-process", "0"], "--planners-per-process: must be >= 1, got 0"),
+        (["--planners-per-process", "2", "--fleet-planner"], "groups per-robot planners: not with --fleet-planner"),
     ]
     procs = [
         ros_processes.start([BRINGUP, "--map", MAP, "--scen", SCEN, *args], name="fleet_bringup") for args, _ in runs

@@ -6,6 +6,8 @@ states; each GridMove that comes back must equal PolicyRunner.decide on the
 same observation, with the LSTM state carried step to step.
 """
 
+import signal
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,7 @@ from ros_helpers import require_ros_env, wait_for_publishers, wait_for_subscribe
 
 PLANNER_NODE = executable("primal_planner", "planner_node")
 FLEET_PLANNER_NODE = executable("primal_planner", "fleet_planner_node")
+PLANNER_CONTAINER = executable("primal_planner", "planner_container")
 CONFIG = share("primal_planner", "config")  # the shipped parameter files
 
 GRID = np.zeros((12, 12), dtype=bool)
@@ -217,6 +220,43 @@ def test_planner_without_a_robot_id_or_model_exits_with_one_line(ros_processes, 
         (["-p", "robot_id:=r0", "-p", f"model_path:={tmp_path / 'none.safetensors'}"], "model file not found"),
     ]
     assert_each_fails_in_one_line(ros_processes, [PLANNER_NODE, "--ros-args"], runs, "planner_node")
+
+
+def test_a_container_with_a_bad_parameter_exits_with_one_line(ros_processes, tmp_path):
+    runs = [
+        ([], "robot_ids: parameter is required"),
+        (["-p", "robot_ids:=[r0, r1, r0]"], "robot_ids: lists a robot twice"),
+        (["-p", "robot_ids:=[r0, r1]", "-p", f"model_path:={tmp_path / 'none.safetensors'}"], "model file not found"),
+        (["-p", "robot_ids:=[r0, r1]", "-p", "torch_threads:=-1"], "torch_threads: must be an integer >= 0"),
+    ]
+    assert_each_fails_in_one_line(ros_processes, [PLANNER_CONTAINER, "--ros-args"], runs, "planner_container")
+
+
+def test_a_container_runs_a_node_per_robot_and_stops_cleanly_on_sigint(ros_node, ros_executor, ros_processes, model):
+    """Each robot's planner is a node of its own, named as fleet_bringup names a planner_node process;
+    the remap renames the container's own node alone."""
+    proc = ros_processes.start(
+        [
+            PLANNER_CONTAINER,
+            "--ros-args",
+            "-r",
+            "planner_container:__node:=planners_a",
+            "-p",
+            "robot_ids:=[r0, r1, r2]",
+            "-p",
+            f"model_path:={model}",
+        ],
+        name="planner_container",
+    )
+    names = {"planners_a", "planner_r0", "planner_r1", "planner_r2"}
+    wait_until(lambda: names <= set(ros_node.get_node_names()), f"nodes {sorted(names)}", processes=[proc], timeout=60)
+    for rid in ("r0", "r1", "r2"):
+        wait_until(
+            lambda rid=rid: ros_node.count_publishers(f"/{rid}/move") == 1, f"a publisher on /{rid}/move", timeout=30
+        )
+    proc.popen.send_signal(signal.SIGINT)
+    wait_until(lambda: proc.returncode is not None, "planner_container to exit", timeout=30)
+    assert proc.returncode == 0, proc.describe()
 
 
 def test_a_planner_with_no_map_and_no_sim_to_ask_says_so(ros_processes, model):

@@ -45,7 +45,8 @@ def kill_when(proc, events_path, what: str, ready, names: list[str]) -> int:
 
     wait_until(reached, what, processes=[proc], timeout=120)
     children = psutil.Process(proc.pid).children()
-    victims = [next(c for c in children if f"__node:={name}" in c.cmdline()) for name in names]
+    # A planner_container's own remap names it (planner_container:__node:=NAME).
+    victims = [next(c for c in children if any(a.endswith(f"__node:={name}") for a in c.cmdline())) for name in names]
     for v in victims:
         v.kill()
     return tail.step
@@ -99,6 +100,26 @@ def test_killed_planner_bridge_and_emulated_agv_are_restarted_and_the_fleet_fini
     # Its bridge silent, robot_0 may have been held STALE: the restarted bridge released it.
     marks = [e["event"] for e in events if e["event"] in ("hold", "release") and e["robot_id"] == "robot_0"]
     assert not marks or marks[-1] == "release", marks
+
+
+def test_a_killed_planner_container_is_restarted_with_all_its_nodes(ros_processes, tmp_path):
+    """4 robots, 2 planner nodes to a container: killing planners_0 (robot_0 and robot_1) mid-run restarts it,
+    and the fleet finishes."""
+    events = tmp_path / "events.jsonl"
+    args = scene("--planners-per-process", "2")
+    proc, _, _ = fleet_helpers.run_bringup(
+        ros_processes,
+        tmp_path,
+        args,
+        RUN_TIMEOUT_S,
+        while_running=lambda p: kill_at_step(p, events, 2, ["planners_0"]),
+    )
+    summary, _, _ = checked_log(tmp_path)
+    assert summary["solved"], summary
+    out = proc.stdout()
+    assert "planners_0 exited with status -9 at step" in out and "restarted planners_0 (" in out, out
+    (death,) = summary["supervision"]["deaths"]
+    assert death["process"] == "planners_0" and death["status"] == -9 and death["restarted"], death
 
 
 def test_a_bridge_killed_mid_move_leaves_its_robot_held_until_the_restarted_bridge_places_it(

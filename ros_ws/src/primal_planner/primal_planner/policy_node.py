@@ -44,6 +44,24 @@ def shared_model(path: str):
     return _networks[path]
 
 
+# Every node of a planner_container takes each fleet state: its robots are read once per process rather than
+# once per node (measured: reading 128 robots costs about 1 ms, so 128 nodes paid 128 ms a step).  Kept with
+# the content it was read from, so any other state is read afresh.
+_last_state: tuple[list, list[RobotView]] | None = None
+
+
+def shared_robots(node: Node, msg: FleetState) -> list[RobotView] | None:
+    """:func:`received_robots` of ``msg``, or the same list another node of this process got for a state
+    equal to it."""
+    global _last_state
+    content = [getattr(msg, f) for f in msg.get_fields_and_field_types() if f != "header"]
+    if _last_state is not None and _last_state[0] == content:
+        return _last_state[1]
+    robots = received_robots(node, msg)
+    _last_state = None if robots is None else (content, robots)
+    return robots
+
+
 def robot_id_list(value, expected: str) -> list[str]:
     """A ``robot_ids`` parameter as a list: a list of strings, or one comma-separated string."""
     if isinstance(value, str):
@@ -200,7 +218,7 @@ class PolicyPlannerNode(Node):
         if not self.decider.has_map:
             self._pending = msg
             return
-        robots = received_robots(self, msg)
+        robots = shared_robots(self, msg)
         if robots is None:
             return
         if self.decider.last_step != int(msg.step):
