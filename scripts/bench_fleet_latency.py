@@ -51,7 +51,7 @@ from primal_bringup.supervisor import EventLogTail  # noqa: E402
 
 PLANNER_EXECUTABLES = {"planner_node", "planner_container", "fleet_planner_node"}
 POLL_S = 0.2
-DEFAULT_PER_PROCESS = 64
+DEFAULT_PER_PROCESS = 32
 
 
 def planner_memory(bringup: psutil.Process) -> tuple[int, int]:
