@@ -92,6 +92,7 @@ def run(
     per_process: int,
     summary_path: Path,
     timeout_s: float,
+    torch_threads: int | None,
 ) -> tuple[dict | None, float, str, tuple[int, int]]:
     cmd = [
         str(bringup),
@@ -114,6 +115,8 @@ def run(
     cmd += ["--event-log", str(events)]
     if fleet_planner:
         cmd.append("--fleet-planner")
+        if torch_threads is not None:
+            cmd += ["--torch-threads", str(torch_threads)]
     else:
         cmd += ["--planners-per-process", str(per_process)]
     tail = EventLogTail(str(events))
@@ -160,6 +163,14 @@ def main() -> int:
         metavar="K",
         help="per-robot rows: planner nodes per process, one row each (1: a planner_node process per robot)",
     )
+    parser.add_argument(
+        "--fleet-torch-threads",
+        type=int,
+        nargs="+",
+        default=[None],
+        metavar="N",
+        help="fleet planner rows: its torch threads, one row each (default: the node's, 1; 0: every core)",
+    )
     parser.add_argument("--steps", type=int, default=30, help="steps per run (the first one is not timed)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timeout", type=float, default=600.0, help="longest wait for planners to start, per run")
@@ -174,9 +185,14 @@ def main() -> int:
         tmp = Path(tmp)
         for n in sorted(set(args.counts) | set(args.per_robot)):
             map_path, scen_path, side = scene(tmp, n, args.seed)
-            modes = [(False, k) for k in args.per_process if n in args.per_robot] + [(True, 0)] * (n in args.counts)
-            for fleet_planner, k in modes:
-                label = "fleet_planner_node" if fleet_planner else per_robot_label(n, k)
+            modes = [(False, k, None) for k in args.per_process if n in args.per_robot]
+            modes += [(True, 0, t) for t in args.fleet_torch_threads if n in args.counts]
+            for fleet_planner, k, threads in modes:
+                label = (
+                    per_robot_label(n, k)
+                    if not fleet_planner
+                    else "fleet_planner_node" + ("" if threads is None else f", {threads or 'all'} torch threads")
+                )
                 print(f"running {n} robots on {side}x{side} with {label} ...", file=sys.stderr, flush=True)
                 summary, wall, error, memory = run(
                     bringup,
@@ -186,8 +202,9 @@ def main() -> int:
                     args.steps,
                     fleet_planner,
                     k,
-                    tmp / f"summary-{n}-{k}.json",
+                    tmp / f"summary-{n}-{k}-{threads}.json",
                     args.timeout,
+                    threads,
                 )
                 rows.append((n, side, label, summary, wall, error, memory))
 

@@ -5,7 +5,7 @@ import pytest
 
 from fleet_helpers import write_tiny_model
 from primal.fleet import FleetSim, RobotView
-from primal.policy.fleet_decider import FleetDecider, run_fleet
+from primal.policy.fleet_decider import FleetDecider, SharedDecider, run_fleet
 from primal.policy.rollout import PolicyRunner
 
 GRID = np.zeros((12, 12), dtype=bool)
@@ -24,13 +24,22 @@ def decider(model, mode="sample", seed=5):
     return d
 
 
-def episode(model, batched: bool, steps=12):
-    """Decisions per step of every robot, by one decider for all or one decider per robot."""
+def episode(model, how: str, steps=12):
+    """Decisions per step of every robot: by one decider for all ("batched"), one decider per robot
+    ("single"), or one shared by a planner per robot ("shared", the planners asking in turn)."""
     sim = FleetSim(GRID, seed=1)
     for r in ROBOTS:
         sim.add_robot(r.robot_id, r.cell, r.goal)
     sim.start()
-    deciders = {"all": decider(model)} if batched else {r.robot_id: decider(model) for r in ROBOTS}
+    ids = [r.robot_id for r in ROBOTS]
+    if how == "batched":
+        deciders = {"all": decider(model)}
+    elif how == "single":
+        deciders = {rid: decider(model) for rid in ids}
+    else:
+        shared = SharedDecider(decider(model))
+        shared.members.update(ids)
+        deciders = {rid: shared for rid in reversed(ids)}
     log = []
     for _ in range(steps):
         views = [RobotView(r.robot_id, r.cell, r.goal) for r in sim.state()]
@@ -46,12 +55,28 @@ def episode(model, batched: bool, steps=12):
 
 
 @pytest.mark.slow
-def test_one_batched_decider_decides_as_one_decider_per_robot(model):
-    batched, single = episode(model, True), episode(model, False)
+@pytest.mark.parametrize("how", ["batched", "shared"])
+def test_one_batched_decider_decides_as_one_decider_per_robot(model, how):
+    batched, single = episode(model, how), episode(model, "single")
     assert [[x[:3] for x in step] for step in batched] == [[x[:3] for x in step] for step in single]
     for b, s in zip(batched, single):
         np.testing.assert_allclose(np.array([x[3] for x in b]), np.array([x[3] for x in s]), atol=1e-5)
     assert len({x[2] for step in batched for x in step}) > 1  # the check is not vacuous
+
+
+def test_a_shared_decider_decides_a_step_once_for_all_members_and_leaves_rescued_robots_out(model):
+    shared = SharedDecider(decider(model))
+    shared.members.update({"r0", "r1", "r2"})
+    robots = [
+        RobotView(r.robot_id, r.cell, r.goal, planner="rescue" if r.robot_id == "r2" else "primal") for r in ROBOTS
+    ]
+    first, _ = shared.decide(3, robots, {"r0"})
+    assert [(x.robot_id, x.step) for x in first] == [("r0", 4)]
+    assert shared.decider.last_step == 3 and shared.decide(3, robots, {"r2"}) == ([], [])
+    (r1,), _ = shared.decide(3, robots, {"r1"})
+    shared.decide(4, robots, {"r0"})
+    # A member late for step 3 gets step 3's decision, not a re-decision (which would reset every memory).
+    assert shared.decide(3, robots, {"r1"})[0] == [r1] and shared.decider.last_step == 4
 
 
 def test_a_step_is_decided_once_and_moves_are_for_the_next_step(model):

@@ -240,6 +240,8 @@ def test_physical_robots_whose_pose_or_bridge_goes_silent_are_held_stale(
             "physical_stale_s:=1.0",
             "-p",
             "max_steps:=100000",
+            "-p",
+            "stale_after_missing:=0",  # the test sends no moves between its checks: STALE here is the bridges' hold
         ],
         name="sim_node",
     )

@@ -81,6 +81,7 @@ def node_parameters(
     seed: int = 0,
     model_path: str = "",
     decision_mode: str = "",
+    torch_threads: int | None = None,
     summary_path: str = "",
     event_log_path: str = "",
     step_timeout_s: float = SIM_NODE["step_timeout_s"].default,
@@ -137,6 +138,10 @@ def node_parameters(
         "seed": seed,
         "step_resolution": step_resolution,
     }
+    if torch_threads is not None:
+        if not torch_threads >= 0:
+            raise InputError("--torch-threads", f"must be >= 0, got {torch_threads}")
+        policy["torch_threads"] = torch_threads
     nodes = {
         "sim_node": {
             "map_path": os.path.abspath(map_path),
@@ -301,6 +306,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--decision-mode", choices=("greedy", "sample"), default="", help="default: the model's own, else greedy"
     )
     p.add_argument(
+        "--torch-threads",
+        type=int,
+        metavar="N",
+        help="torch CPU threads of each planner process (default 1; 0: torch's default, every core): "
+        "more than 1 pays only for the fleet planner on cores nothing else needs",
+    )
+    p.add_argument(
         "--step-timeout",
         type=float,
         default=SIM_NODE["step_timeout_s"].default,
@@ -462,6 +474,7 @@ def main(argv=None) -> int:
                 seed=args.seed,
                 model_path=os.path.abspath(args.model) if args.model else "",
                 decision_mode=args.decision_mode,
+                torch_threads=args.torch_threads,
                 summary_path=summary_path,
                 event_log_path=event_log,
                 step_timeout_s=args.step_timeout,

@@ -3,7 +3,10 @@
 One ``planner_node`` (the same class) per robot of the ``robot_ids`` parameter, each a node of its own,
 ``planner_<robot_id>``, with its own ``robot_id`` parameter, topics, LSTM state and move timing, so it
 decides exactly as a ``planner_node`` process does; they share the interpreter, torch and the loaded
-network, which a robot computer or a test machine would otherwise pay once per robot.  The other
+network, which a robot computer or a test machine would otherwise pay once per robot, and nodes with the
+same model and decision parameters run the network once a step for all their robots
+(:class:`primal.policy.fleet_decider.SharedDecider`): a step costs the process about what one
+``fleet_planner_node`` for those robots costs, not one network call per node.  The other
 parameters (``model_path``, ``seed``, ``decision_mode``, ...) come from the process's ``--ros-args``, as
 ROS 2 applies them: ``-p`` and a params file's ``/**`` section to every node of the process, a section
 named ``planner_<robot_id>`` to that node alone.  Rename the container itself with a remap that names
@@ -47,7 +50,9 @@ def planner_nodes():
     yield container
     for rid in container.robot_ids:
         # An override of this node alone: it wins over a robot_id the process's arguments give every node.
-        yield PlannerNode(f"planner_{rid}", parameter_overrides=[Parameter("robot_id", value=rid)])
+        yield PlannerNode(
+            f"planner_{rid}", share_decisions=True, parameter_overrides=[Parameter("robot_id", value=rid)]
+        )
 
 
 def main(args=None) -> int:

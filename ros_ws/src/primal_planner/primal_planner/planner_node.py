@@ -19,8 +19,8 @@ from .policy_node import PolicyPlannerNode
 
 
 class PlannerNode(PolicyPlannerNode):
-    def __init__(self, node_name: str = "planner_node", **kwargs):
-        super().__init__(node_name, PLANNER_NODE, **kwargs)
+    def __init__(self, node_name: str = "planner_node", share_decisions: bool = False, **kwargs):
+        super().__init__(node_name, PLANNER_NODE, share_decisions, **kwargs)
 
     def setup_robots(self) -> None:
         robot_id = self.p["robot_id"]

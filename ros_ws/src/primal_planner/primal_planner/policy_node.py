@@ -11,7 +11,7 @@ from rclpy.node import Node
 
 from primal.errors import InputError
 from primal.fleet import RESCUE, STEP_RESOLUTIONS, RobotView, check_robot_id
-from primal.policy.fleet_decider import Decision, FleetDecider
+from primal.policy.fleet_decider import Decision, FleetDecider, SharedDecider
 from primal_msgs.msg import FleetMoves, FleetState, GridMove
 from primal_ros.interface import (
     FRAME_ID,
@@ -33,6 +33,10 @@ from primal_ros.parameters import declare
 # Each model file's network, loaded once per process: the nodes of a planner_container share it (each node
 # keeps its own PolicyRunner, so its own robots' LSTM state).
 _networks: dict[str, tuple] = {}
+
+
+# The deciders the nodes of a planner_container share, by the parameters that shape a decision.
+_deciders: dict[tuple, SharedDecider] = {}
 
 
 def shared_model(path: str):
@@ -93,8 +97,10 @@ def move_msg(decision: Decision, stamp, source: str = "primal") -> GridMove:
 class PolicyPlannerNode(Node):
     """Runs the policy on every FleetState for the robots :meth:`controlled` names."""
 
-    def __init__(self, node_name: str, parameters: dict, **kwargs):
-        """``parameters``: the node's table (primal_ros.parameters), the policy's and its robots' parameters."""
+    def __init__(self, node_name: str, parameters: dict, share_decisions: bool = False, **kwargs):
+        """``parameters``: the node's table (primal_ros.parameters), the policy's and its robots' parameters.
+        ``share_decisions``: decide with the other such nodes of this process that have the same model and
+        decision parameters, in one network call a step (:class:`SharedDecider`)."""
         super().__init__(node_name, **kwargs)
         # Declared before the model loads, so a bad robot parameter fails fast.
         self.p = declare(self, parameters)
@@ -105,7 +111,15 @@ class PolicyPlannerNode(Node):
             raise InputError(
                 "step_resolution", f"must be one of {', '.join(STEP_RESOLUTIONS)}, got {self.p['step_resolution']!r}"
             )
-        self.decider = FleetDecider(self._load_runner(), self.p["distance_cap"] or None, self.p["step_resolution"])
+        if share_decisions:
+            key = tuple(self.p[k] for k in ("model_path", "decision_mode", "seed", "distance_cap", "step_resolution"))
+            if key not in _deciders:
+                _deciders[key] = SharedDecider(self._make_decider())
+            self.decider = _deciders[key]
+            self.decider.members.update(self.controlled([]))
+        else:
+            self.decider = self._make_decider()
+        self._last_step: int | None = None  # the last fleet step decided
         self._pending: FleetState | None = None  # a state that came before the map
         # Moves held until their topic is matched with the sim: a volatile message sent before that is lost.
         self._outbox: dict[object, GridMove | FleetMoves] = {}  # publisher -> its message
@@ -120,6 +134,9 @@ class PolicyPlannerNode(Node):
         self._map_waited = 0.0
         if self.p["map_request_s"]:
             self._map_timer = self.create_timer(self.p["map_request_s"], self._request_map)
+
+    def _make_decider(self) -> FleetDecider:
+        return FleetDecider(self._load_runner(), self.p["distance_cap"] or None, self.p["step_resolution"])
 
     def _load_runner(self):
         import torch
@@ -221,13 +238,16 @@ class PolicyPlannerNode(Node):
         robots = shared_robots(self, msg)
         if robots is None:
             return
-        if self.decider.last_step != int(msg.step):
-            self._outbox.clear()  # held moves are for an older step
+        step = int(msg.step)
+        if step == self._last_step:
+            return  # decided already (the sim repeats state 0 until every robot has moved)
+        self._last_step = step
+        self._outbox.clear()  # held moves are for an older step
         # Robots the rescue planner commands in this state are its alone (primal.fleet.FleetSim.set_rescue);
         # leaving them out also drops their memory, so the policy restarts them from the zero state.
         rescued = {r.robot_id for r in robots if r.planner == RESCUE}
         controlled = [rid for rid in self.controlled(robots) if rid not in rescued]
-        decisions, warnings = self.decider.decide(int(msg.step), robots, controlled)
+        decisions, warnings = self.decider.decide(step, robots, controlled)
         for w in warnings:
             self.get_logger().warning(f"fleet state {msg.step}: {w}")
         if not decisions:

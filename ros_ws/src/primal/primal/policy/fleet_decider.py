@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..fleet import RobotView
+from ..fleet import RESCUE, RobotView
 from ..grid import Cell
 from ..observation import ObservationBuilder
 from ..world import valid_action_masks
@@ -140,6 +140,45 @@ class FleetDecider:
         self._last_cell = dict(zip(ids, cells))
         actions, probs = self.runner.decide(keys, maps, vectors, step=step, valid=valid)
         return [Decision(rid, step + 1, a, p) for rid, a, p in zip(keys, actions.tolist(), probs)], warnings
+
+
+class SharedDecider:
+    """One :class:`FleetDecider` for several planners of one process (a planner container's nodes), each
+    deciding for robots of its own: the first of them to take a fleet state decides for every member's
+    robots in one network call, and each takes its own robots' decisions from that.
+
+    A robot's decision is the one a decider of its own would make (the same observation, LSTM state by
+    robot id and per-(robot, step) draws), as a fleet planner's already is; robots the rescue commands
+    are left out, as every planner leaves them out.
+    """
+
+    def __init__(self, decider: FleetDecider):
+        self.decider = decider
+        self.members: set[str] = set()
+        # The last two steps' decisions by robot: a member that takes state k after another took k + 1
+        # (it was not ready in the executor's pass) gets k's, not a re-decision that would read as a new episode.
+        self._decided: dict[int, dict[str, Decision]] = {}
+
+    @property
+    def has_map(self) -> bool:
+        return self.decider.has_map
+
+    def set_map(self, grid: np.ndarray) -> bool:
+        return self.decider.set_map(grid)
+
+    def decide(
+        self, step: int, robots: Sequence[RobotView], controlled: Collection[str]
+    ) -> tuple[list[Decision], list[str]]:
+        """:meth:`FleetDecider.decide` for ``controlled`` (a member's robots); the warnings go to the
+        member that decided the step for all."""
+        warnings: list[str] = []
+        if step not in self._decided:
+            members = [r.robot_id for r in robots if r.robot_id in self.members and r.planner != RESCUE]
+            decisions, warnings = self.decider.decide(step, robots, members)
+            self._decided = {k: v for k, v in self._decided.items() if k == step - 1}
+            self._decided[step] = {d.robot_id: d for d in decisions}
+        decided = self._decided[step]
+        return [decided[rid] for rid in controlled if rid in decided], warnings
 
 
 def run_fleet(decider: FleetDecider, sim, max_steps: int, stop_when_solved: bool = True) -> dict:
