@@ -182,7 +182,7 @@ def bench(net: PrimalNet, meta: dict | None, label: str, repeat: int, steps: int
         # one search per goal, on a fresh copy of the map's graph so that nothing is cached.
         cache = DistanceCache(big.grid)
         t0 = time.perf_counter()
-        cache.distance_maps(big.goals)
+        cache.tables.tables([cache.index(g) for g in big.goals])
         t1 = time.perf_counter()
         for g in big.goals:
             cache.dist(cache.index(g), keep=False)

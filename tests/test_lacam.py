@@ -10,7 +10,7 @@ import pytest
 from primal.instances import random_instance
 from primal.planners import lacam
 from primal.planners.astar import INF, distance_cache
-from primal.planners.pibt import PIBT, distance_tables, has_rotation
+from primal.planners.pibt import PIBT, distance_views, has_rotation
 from primal.plans import validate_plan
 
 
@@ -189,18 +189,19 @@ def test_pibt_step_never_conflicts(rotations):
             config = nxt
 
 
-def test_distance_tables_equal_the_cache():
+def test_pibt_distance_views_equal_the_cache():
     rng = np.random.default_rng(5)
     inst = random_instance(rng, 17, 0.3, 12)
     cache = distance_cache(inst.grid)
     goals = [cache.index(g) for g in inst.goals]
-    for g, table in zip(goals, distance_tables(cache, goals)):
+    slot = cache.tables.slot_list
+    for g, table in zip(goals, distance_views(cache, goals)):
         exact = cache.dist(g)
         for v in range(cache.size):
             if exact[v] < INF:
-                assert table[v] == exact[v]
+                assert table[slot[v]] == exact[v]
             else:
-                assert table[v] > cache.size
+                assert table[slot[v]] > cache.size
 
 
 def test_scales_to_hundreds_of_agents():

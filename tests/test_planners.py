@@ -9,8 +9,17 @@ import pytest
 
 from mapf_bruteforce import optimal
 from primal.errors import InputError
+from primal.planners import astar as astar_module
 from primal.planners import cbs, lacam, odrm, prioritized
-from primal.planners.astar import INF, Constraints, DistanceCache, astar, distance_cache, space_time_astar
+from primal.planners.astar import (
+    INF,
+    Constraints,
+    DistanceCache,
+    DistanceTables,
+    astar,
+    distance_cache,
+    space_time_astar,
+)
 from primal.plans import sum_of_costs, validate_plan
 
 PLANNERS = {
@@ -249,14 +258,35 @@ def test_astar_lengths_are_true_distances_and_blocked_cells_count():
         if path is not None:
             assert len(path) - 1 == d and path[0] == a and path[-1] == b
             validate_plan(grid, [a], [b], [path])
-    # The batched search of many goals (the path channel's) agrees with the per-goal one, cell for cell.
-    goals = free[::5] + [free[0], (int(np.argwhere(grid)[0][1]), int(np.argwhere(grid)[0][0]))]  # a repeat, an obstacle
-    maps = cache.distance_maps(goals, chunk=4)
-    assert maps.shape == (len(goals), *grid.shape) and maps.dtype == np.int32
-    for goal, dmap in zip(goals, maps):
-        one = np.array(cache.dist(cache.index(goal), keep=False)).reshape(grid.shape)
-        assert (dmap == np.where(one >= INF, -1, one)).all() and dmap[goal[1], goal[0]] == 0
-    assert (maps[:-1][:, grid] == -1).all()
+
+
+def test_the_distance_store_agrees_with_the_search_per_goal_and_keeps_its_budget(monkeypatch):
+    monkeypatch.setattr(astar_module, "_BFS_CHUNK", 4)  # several chunks
+    rng = np.random.default_rng(0)
+    grid = rng.random((12, 12)) < 0.25
+    cache = DistanceCache(grid)  # a store of its own
+    free = [v for v in range(144) if cache.free[v]]
+    blocked = int(np.flatnonzero(grid)[0])
+    goals = free[::5] + [free[0], blocked]  # a repeat, an obstacle
+    store = DistanceTables(cache, budget=6 * (len(free) + 1) * 2)  # six uint16 tables
+    tables = store.tables(goals)
+    assert store.searched == len(goals) - 1 and store.nbytes <= store.budget and len(store._kept) == 6
+    for goal, table in zip(goals, tables):
+        exact = np.array(cache.dist(goal, keep=False))
+        assert table.dtype == np.uint16 and table[-1] == 0xFFFF  # the blocked cells' entry
+        assert (table[store.slot[free]] == np.where(exact[free] >= INF, 0xFFFF, exact[free])).all()
+    # Dropped tables are searched again, alike; kept ones are not.
+    again = store.tables(goals[:3])
+    assert store.searched == len(goals) - 1 + 3 and store.nbytes <= store.budget
+    assert all((a == t).all() for a, t in zip(again, tables))
+    store.tables(goals[:3])
+    assert store.searched == len(goals) + 2
+    # values(): any cells per goal, INF where unreachable and on blocked cells
+    cells = np.array([[free[1], blocked], [free[2], free[3]]])
+    d = store.values(goals[:2], store.slot[cells])
+    for k in range(2):
+        exact = cache.dist(goals[k], keep=False)
+        assert d[k].tolist() == [exact[v] for v in cells[k]]
 
 
 def test_astar_with_blocked_cells_detours_or_fails():

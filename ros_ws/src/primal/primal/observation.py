@@ -21,7 +21,9 @@ Channels:
    reached.  The paper's view and goal vector say where the goal lies, not
    how to get there: in a maze a lone agent of the paper's policy reaches its
    goal half the time (``scripts/bench_rescue.py --cells maze:32/1``).  Each
-   goal's distance map is computed once (a breadth-first search) and kept.
+   goal's distances come from the map's shared, bounded store
+   (:class:`~primal.planners.astar.DistanceTables`), which the shield and the
+   planners read too.
 
 ``vectors[k]`` is ``(ux, uy, d)``: the unit vector from the agent to its goal
 (zero on the goal) and the Euclidean distance, capped at ``distance_cap``.
@@ -29,16 +31,18 @@ Channels:
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .planners.astar import DistanceTables
 
 FOV = 10
 NUM_CHANNELS = 4  # the paper's
 OBSTACLES, AGENTS, OWN_GOAL, OTHER_GOALS = range(NUM_CHANNELS)
 PATH = NUM_CHANNELS  # the optional fifth channel
-DISTANCE_MAPS_KEPT = 2048  # goals whose distance maps a builder keeps (a 160x160 map: 130 kB each)
 
 
 def num_channels(path_channel: bool) -> int:
@@ -54,8 +58,8 @@ class ObservationBuilder:
         self.distance_cap = distance_cap
         self.path_channel = path_channel
         self.channels = num_channels(path_channel)
-        # goal -> padded distance map (NaN: unreachable), least recently used first
-        self._distances: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
+        self._tables: DistanceTables | None = None  # the map's store, and each padded cell's slot in it
+        self._padded_slots = np.zeros((0, 0), dtype=np.int64)
         h, w = self.grid.shape
         self._padded_obstacles = np.ones((h + 2 * fov, w + 2 * fov), dtype=np.float32)
         self._padded_obstacles[fov : fov + h, fov : fov + w] = self.grid
@@ -105,9 +109,7 @@ class ObservationBuilder:
         maps[np.nonzero(inside)[0], OWN_GOAL, own[inside, 1], own[inside, 0]] = 1.0
 
         if self.path_channel:
-            corner = origin + fov  # of each view in the padded distance maps
-            fields = self._distance_maps(gls[who])
-            windows = np.stack([f[y0 : y0 + fov, x0 : x0 + fov] for f, (x0, y0) in zip(fields, corner)])
+            windows = self._path_distances(gls[who], rows + fov, cols + fov)
             nearer = windows[:, half, half, None, None] - windows  # the agent's own distance minus each cell's
             maps[:, PATH] = np.nan_to_num(np.clip(nearer / half, -1.0, 1.0), nan=0.0)
 
@@ -119,27 +121,20 @@ class ObservationBuilder:
         vectors = np.concatenate([unit, dist[:, None]], axis=1).astype(np.float32)
         return maps, vectors
 
-    def _distance_maps(self, goals: np.ndarray) -> list[np.ndarray]:
-        """True distances to each goal on the static map, padded by ``fov`` (NaN where unreachable).
+    def _path_distances(self, goals: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """float32 ``(m, fov, fov)`` true distances to each goal on the view's cells (NaN where unreachable,
+        blocked or outside the world), ``rows``/``cols`` the views' rows and columns in the padded world.
 
-        The goals not kept yet are searched together (:meth:`DistanceCache.distance_maps`):
-        a 1024-robot fleet's first step."""
-        keys = [(int(x), int(y)) for x, y in goals]
-        missing = list(dict.fromkeys(k for k in keys if k not in self._distances))
-        if missing:
-            from .planners.astar import distance_cache  # the planners' shared graph of the map
+        The distances come from the map's store, which searches the goals it lacks together: a 1024-robot
+        fleet's first step."""
+        from .planners.astar import INF, distance_cache  # the planners' shared graph of the map
 
-            fov = self.fov
+        if self._tables is None:
+            self._tables = distance_cache(self.grid).tables
             h, w = self.grid.shape
-            for key, d in zip(missing, distance_cache(self.grid).distance_maps(missing)):
-                field = np.full((h + 2 * fov, w + 2 * fov), np.nan, dtype=np.float32)
-                field[fov : fov + h, fov : fov + w] = np.where(d < 0, np.nan, d)
-                self._distances[key] = field
-        fields = [self._distances[k] for k in keys]
-        for k in dict.fromkeys(keys):
-            self._distances.move_to_end(k)
-        while len(self._distances) > max(
-            DISTANCE_MAPS_KEPT, len(set(keys))
-        ):  # a long-running fleet sees ever new goals
-            self._distances.popitem(last=False)
-        return fields
+            fov = self.fov
+            self._padded_slots = np.full((h + 2 * fov, w + 2 * fov), self._tables.free_cells, dtype=np.int64)
+            self._padded_slots[fov : fov + h, fov : fov + w] = self._tables.slot.reshape(h, w)
+        slots = self._padded_slots[rows[:, :, None], cols[:, None, :]]
+        d = self._tables.values(goals[:, 1] * self._tables.width + goals[:, 0], slots)
+        return np.where(d < INF, d, np.nan).astype(np.float32)

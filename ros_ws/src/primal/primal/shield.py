@@ -48,7 +48,7 @@ import numpy as np
 
 from .grid import DELTAS, NUM_ACTIONS, STAY, Actions
 from .planners.astar import distance_cache
-from .planners.pibt import PIBT, distance_tables, leader_first_order
+from .planners.pibt import PIBT, distance_views, leader_first_order
 
 DEFAULT_PATIENCE = 8  # steps off its goal after which an agent ranks by true distance
 CONFIDENT = 0.5  # the share of its probability a move needs to come first (and to take an agent off its goal)
@@ -94,10 +94,9 @@ class StepShield:
         if old is not None:
             self.waited[np.any(old != goals, axis=1)] = 0
         self.goals = goals
-        w = self.cache.width
-        self._goal_cells = [int(y) * w + int(x) for x, y in goals]
-        self._dists = distance_tables(self.cache, self._goal_cells)
-        self._pibt = PIBT(self.cache, self._goal_cells, self._dists, seed=self.seed, swap=self.swap, rotations=False)
+        self._goal_cells = goals[:, 1] * self.cache.width + goals[:, 0]
+        # No tables yet: resolve() fetches them for its step only, so the map's store bounds their memory.
+        self._pibt = PIBT(self.cache, self._goal_cells.tolist(), [], seed=self.seed, swap=self.swap, rotations=False)
 
     def priorities(self) -> np.ndarray:
         """float (n,): each agent's priority now (higher decides first)."""
@@ -134,9 +133,13 @@ class StepShield:
         config = (pos[:, 1] * w + pos[:, 0]).tolist()
         held = {int(i): config[int(i)] for i in fixed}
         held.update({int(i): int(c[1]) * w + int(c[0]) for i, c in (planned or {}).items()})
-        self._pibt.preferences = self._rank(pos, probabilities, chosen, held)
-        order = np.argsort(-self.priorities(), kind="stable").tolist()
-        nxt = self._pibt.step(config, order, sorted(held.items()))
+        self._pibt.dists = distance_views(self.cache, self._pibt.goals)
+        try:
+            self._pibt.preferences = self._rank(pos, probabilities, chosen, held)
+            order = np.argsort(-self.priorities(), kind="stable").tolist()
+            nxt = self._pibt.step(config, order, sorted(held.items()))
+        finally:
+            self._pibt.dists = []
         if nxt is None:
             return None
         nxt_arr = np.asarray(nxt, dtype=np.int64)
@@ -181,24 +184,24 @@ class StepShield:
         confident = p[np.arange(n), first] >= CONFIDENT * total  # a move sent without probabilities counts as sure
         on_goal = np.all(pos == self.goals, axis=1)
         usable = ((total > 0) | asked) & (self.waited < self.patience) & (~on_goal | (confident & (first != STAY)))
+        usable[list(held)] = False
+        rows = np.flatnonzero(usable)
         h, w = self.grid.shape
-        grid = self.grid
-        for i in np.flatnonzero(usable):
-            if i in held:
-                continue
-            x, y = int(pos[i, 0]), int(pos[i, 1])
-            d = self._dists[i]
-            here = d[y * w + x]
-            scored = []
-            for a in range(NUM_ACTIONS):
-                cx, cy = x + int(DELTAS[a, 0]), y + int(DELTAS[a, 1])
-                if not (0 <= cx < w and 0 <= cy < h) or grid[cy, cx]:
-                    continue
-                v = cy * w + cx
-                rank = 0 if confident[i] and a == first[i] else 1 if d[v] < here else 2 if a == STAY else 3
-                scored.append((rank, -p[i, a], d[v], v))
-            scored.sort()
-            prefs[i] = [v for *_, v in scored]
+        cells = pos[rows, None, :] + DELTAS[None, :, :]  # (k, 5, 2): each action's cell, STAY's the agent's own
+        x, y = cells[..., 0], cells[..., 1]
+        inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+        v = np.where(inside, y * w + x, 0)
+        ok = inside & ~self.grid.ravel()[v]
+        d = self.cache.tables.values(self._goal_cells[rows], self.cache.tables.slot[v])
+        action = np.arange(NUM_ACTIONS)
+        sure = confident[rows, None] & (action == first[rows, None])
+        rank = np.select([sure, d < d[:, STAY, None], action == STAY], [0, 1, 2], 3)
+        rank[~ok] = 4  # not a cell to move to: sorted last and cut off
+        # Sorted by (rank, -probability, distance, cell); the cells are distinct, so the order is total.
+        best = np.lexsort((v, d, -p[rows], rank), axis=1)
+        ranked = np.take_along_axis(v, best, axis=1).tolist()
+        for i, cells_i, k in zip(rows.tolist(), ranked, ok.sum(axis=1).tolist()):
+            prefs[i] = cells_i[:k]
         return prefs
 
 

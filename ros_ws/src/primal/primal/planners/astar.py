@@ -5,12 +5,16 @@ Internally a cell ``(x, y)`` is the flat index ``v = y * width + x`` of
 more to hash.  :class:`DistanceCache` holds one map's graph and the BFS
 true-distance map of every goal asked for, so the heuristic of all planners is
 exact on the static map and repeated queries on one map cost a lookup.
+:class:`DistanceTables` holds the same distances compactly, within a byte
+budget, for the many goals of a fleet (the observation's path channel, the
+shield, PIBT and LaCAM).
 """
 
 from __future__ import annotations
 
 import heapq
 import threading
+import time
 from collections import OrderedDict, deque
 from collections.abc import Collection, Mapping, Sequence
 
@@ -74,7 +78,7 @@ class DistanceCache:
         self.nbrs = nbrs
         self.component = label_regions(nbrs, free)
         self._dist: dict[int, list[int]] = {}
-        self._table: np.ndarray | None = None
+        self._tables: DistanceTables | None = None
 
     def index(self, cell: Cell) -> int:
         return int(cell[1]) * self.width + int(cell[0])
@@ -101,49 +105,127 @@ class DistanceCache:
                 self._dist[goal] = d
         return d
 
-    def distance_maps(self, goals: Sequence[Cell], chunk: int = 256) -> np.ndarray:
-        """``(len(goals), height, width)`` int32 true distances to each goal, -1 where unreachable or blocked.
-
-        One breadth-first search for all goals at once, in numpy: each wave
-        expands every goal's frontier together, so 1024 goals on a 160x160
-        map cost about as many numpy calls as one (the per-goal Python search
-        of :meth:`dist` took 9 s there).  Nothing is cached."""
-        stride = self.size + 1  # a goal's block of cells, plus a sentinel that counts as visited
-        table = self._neighbour_table()
-        out = np.full((len(goals), self.size), -1, dtype=np.int32)
-        for first in range(0, len(goals), chunk):
-            targets = np.array([self.index(g) for g in goals[first : first + chunk]], dtype=np.int64)
-            base = np.arange(len(targets), dtype=np.int64) * stride
-            d = np.full(len(targets) * stride, -1, dtype=np.int32)
-            d[base + self.size] = 0
-            frontier = base + targets
-            d[frontier] = 0
-            seen = np.zeros(len(targets) * stride, dtype=np.int64)  # for dropping repeats in a wave
-            level = 0
-            while frontier.size:
-                level += 1
-                cells = frontier % stride
-                reached = (table[cells] + (frontier - cells)[:, None]).ravel()
-                reached = reached[d[reached] < 0]
-                d[reached] = level
-                order = np.arange(reached.size)
-                seen[reached] = order
-                frontier = reached[seen[reached] == order]  # each cell once (the last write won)
-            out[first : first + len(targets)] = d.reshape(len(targets), stride)[:, : self.size]
-        return out.reshape(len(goals), self.height, self.width)
-
-    def _neighbour_table(self) -> np.ndarray:
-        """``(size + 1, 4)`` flat neighbours of each cell, the sentinel ``size`` where there is none."""
-        if self._table is None:
-            self._table = np.full((self.size + 1, 4), self.size, dtype=np.int64)
-            for v, out in enumerate(self.nbrs):
-                self._table[v, : len(out)] = out
-        return self._table
+    @property
+    def tables(self) -> DistanceTables:
+        """The map's store of compact distance tables (made on first use), which every planner and observation
+        builder of the map shares."""
+        if self._tables is None:
+            self._tables = DistanceTables(self)
+        return self._tables
 
     def distance(self, a: Cell, b: Cell) -> int | None:
         """Length of a shortest path from ``a`` to ``b`` on the static map, None if none."""
         d = self.dist(self.index(b))[self.index(a)]
         return None if d >= INF else d
+
+
+# Bytes of distance tables one map's store keeps: 10,000 goals on a 500x500 warehouse take 2.2 GB
+# (docs/scale.md); past it the least recently used tables are dropped and searched again when asked for.
+DISTANCE_BUDGET = 3 << 30
+_BFS_CHUNK = 64  # goals per batched search: bounds its scratch (64 MB on a 500x500 map)
+
+
+class DistanceTables:
+    """True distances to many goals of one map, compact, in a least-recently-used store of ``budget`` bytes.
+
+    A goal's table lists its distance at every free cell, in flat order
+    (``slot[v]`` is the entry of flat cell ``v``), then one more entry, the
+    ``slot`` of every blocked cell; uint16, or uint32 for a goal with a
+    distance of 0xFFFF or more; the dtype's largest value where the goal
+    cannot be reached and in that last entry.  So a 500x500 warehouse's table
+    is 223 kB (its 111,400 free cells), against 1 MB for a padded float32 map.
+
+    A table handed out stays valid as long as the caller keeps it, evicted or
+    not, so callers fetch the tables of one step and let them go: the store
+    then holds at most ``budget`` bytes, and a step more than that.
+    """
+
+    def __init__(self, cache: DistanceCache, budget: int = DISTANCE_BUDGET):
+        self.budget = budget
+        h, w = cache.height, cache.width
+        self.width, self.size = w, cache.size
+        free = np.flatnonzero(~cache.grid.ravel())
+        self.free_cells = len(free)
+        self.slot = np.full(cache.size, self.free_cells, dtype=np.int64)
+        self.slot[free] = np.arange(self.free_cells)
+        self.slot_list: list[int] = self.slot.tolist()  # for per-cell lookups from Python
+        # The search runs on the grid padded with a wall, where the neighbours of padded cell p are p +- 1 and
+        # p +- (w + 2); ``_padded_free`` is each free cell's padded index, in slot order.
+        wp = w + 2
+        self._padded_free = (free // w + 1) * wp + free % w + 1
+        self._padded_size = (h + 2) * wp
+        self._steps = (wp, 1, -wp, -1)
+        self._scratch_dtype = np.uint16 if self._padded_size < 0xFFFE else np.uint32
+        unseen = np.iinfo(self._scratch_dtype).max
+        row = np.full(self._padded_size, unseen - 1, dtype=self._scratch_dtype)  # walls: never entered
+        row[self._padded_free] = unseen
+        self._scratch_row = row
+        self._kept: OrderedDict[int, np.ndarray] = OrderedDict()  # goal -> table, least recently used first
+        self.nbytes = 0  # bytes of the tables kept
+        self.searched = 0  # tables computed so far (a miss of an evicted table counts again)
+        self.search_s = 0.0  # seconds spent computing them
+
+    def tables(self, goals: Sequence[int], budget=None) -> list[np.ndarray]:
+        """The table of each flat goal cell, computing the missing ones together; ``budget`` (a planner's
+        :class:`~primal.planners.base.Budget`) is checked between chunks of searches."""
+        kept = self._kept
+        missing = [g for g in dict.fromkeys(goals) if g not in kept]
+        found = {g: kept[g] for g in goals if g in kept}
+        for g in dict.fromkeys(found):
+            kept.move_to_end(g)
+        for k0 in range(0, len(missing), _BFS_CHUNK):
+            if budget is not None:
+                budget.check()
+            chunk = missing[k0 : k0 + _BFS_CHUNK]
+            t0 = time.perf_counter()
+            found.update(zip(chunk, self._search(chunk)))
+            self.search_s += time.perf_counter() - t0
+            self.searched += len(chunk)
+            for g in chunk:
+                kept[g] = found[g]
+                self.nbytes += found[g].nbytes
+            while self.nbytes > self.budget and kept:
+                self.nbytes -= kept.popitem(last=False)[1].nbytes
+        return [found[g] for g in goals]
+
+    def values(self, goals: Sequence[int], slots: np.ndarray) -> np.ndarray:
+        """int64 distances to ``goals[k]`` at the entries ``slots[k]`` (any shape per goal; ``INF`` where the
+        goal cannot be reached and at the blocked cells' entry)."""
+        out = np.empty(slots.shape, dtype=np.int64)
+        for k, table in enumerate(self.tables(goals)):
+            row = table[slots[k]]
+            out[k] = row
+            out[k][row == np.iinfo(table.dtype).max] = INF
+        return out
+
+    def _search(self, goals: Sequence[int]) -> list[np.ndarray]:
+        """One breadth-first search of all ``goals`` at once, each in its own block of padded cells."""
+        w, n = self.width, len(goals)
+        unseen = np.iinfo(self._scratch_dtype).max
+        dist = np.tile(self._scratch_row, n)
+        front = np.arange(n, dtype=np.int64) * self._padded_size
+        front += [(g // w + 1) * (w + 2) + g % w + 1 for g in goals]
+        front = front[dist[front] == unseen]  # a goal on a blocked cell reaches nothing
+        dist[front] = 0
+        d = 0
+        while front.size:
+            d += 1
+            layer = []
+            # One direction at a time: a shift of a duplicate-free frontier has no duplicates, and cells claimed
+            # by an earlier direction are filtered out, so the next frontier needs no deduplication.
+            for s in self._steps:
+                c = front + s
+                c = c[dist[c] == unseen]
+                dist[c] = d
+                layer.append(c)
+            front = np.concatenate(layer)
+        tables = np.empty((n, self.free_cells + 1), dtype=self._scratch_dtype)
+        tables[:, :-1] = dist.reshape(n, self._padded_size)[:, self._padded_free]
+        tables[:, -1] = unseen
+        longest = np.where(tables == unseen, 0, tables).max(axis=1)
+        # Each its own copy (a view would keep the chunk's block alive); casting unseen to uint16 keeps it the
+        # largest value.
+        return [t.astype(np.uint16 if m < 0xFFFF else np.uint32) for t, m in zip(tables, longest)]
 
 
 _CACHES: OrderedDict[tuple, DistanceCache] = OrderedDict()

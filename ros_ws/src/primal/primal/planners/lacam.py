@@ -45,7 +45,7 @@ import numpy as np
 
 from .astar import distance_cache
 from .base import Budget, PlanResult, Timeout, check_instance, gc_paused
-from .pibt import PIBT, distance_tables
+from .pibt import PIBT, distance_views
 
 
 class _Node:
@@ -105,7 +105,7 @@ def plan(
     paths: list[list] = [[] for _ in s]
     expanded = 0
     try:
-        dists = distance_tables(cache, g, budget)
+        dists = distance_views(cache, g, budget)
         for members in sorted(regions.values(), key=len):
             explored: dict[bytes, _Node] = {}
             sub_goals = [g[i] for i in members]
@@ -144,8 +144,9 @@ def _search(generator: PIBT, start, goal, dists, explored, rng: random.Random, b
     nbrs = generator.nbrs
     # PIBT's priorities: the integer part counts steps spent off goal, the
     # fraction (initial distance, normalised) breaks ties towards far agents.
-    far = max((dists[i][start[i]] for i in range(n)), default=0) + 1
-    root = _Node(start, None, [dists[i][start[i]] / far for i in range(n)])
+    slot = generator.slot
+    far = max((dists[i][slot[start[i]]] for i in range(n)), default=0) + 1
+    root = _Node(start, None, [dists[i][slot[start[i]]] / far for i in range(n)])
     explored[start.tobytes()] = root
     if start == goal:
         return [start]

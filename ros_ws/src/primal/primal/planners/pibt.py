@@ -26,85 +26,33 @@ best cell of agent ``i`` holds an agent ``j`` that has to get past ``i``
 ``i``, ``i`` ranks its cells in reverse (it backs away) and pulls ``j`` into
 the cell it leaves, until both reach the branch and can pass.
 
-Distances come from :func:`distance_tables`: the same true distances as
-:meth:`DistanceCache.dist`, but computed for all goals at once by a numpy
-breadth-first search and stored compactly, since hundreds of agents on a
-160x160 map would otherwise cost seconds of Python BFS and hundreds of MB of
-lists.
+Distances come from the map's :class:`~primal.planners.astar.DistanceTables`:
+the same true distances as :meth:`DistanceCache.dist`, but computed for all
+goals at once by a numpy breadth-first search and stored compactly (one entry
+per free cell, ``slot[v]`` that of flat cell ``v``), since hundreds of agents
+on a 160x160 map would otherwise cost seconds of Python BFS and hundreds of MB
+of lists.
 """
 
 from __future__ import annotations
 
 import random
-import weakref
-from array import array
 from collections.abc import Sequence
-
-import numpy as np
 
 from .astar import DistanceCache
 
-_CHUNK = 64  # goals per batched BFS (bounds its scratch memory)
-_MEMO_CELLS = 1 << 26  # table entries remembered (128 MB of uint16) before the memo is cleared
-# The tables of the last map asked for: (weak reference to its cache, goal -> table).
-_memo: tuple[weakref.ref, dict[int, Sequence[int]]] | None = None
 
-
-def distance_tables(cache: DistanceCache, goals: Sequence[int], budget=None) -> list[Sequence[int]]:
-    """True distance to each flat goal cell, indexed by flat cell (a large value where unreachable).
-
-    Equal to ``cache.dist(goal)`` where that is finite.  The tables come from
-    one batched BFS per chunk of goals (on a grid padded with a wall, so that
-    the four neighbours of flat padded cell ``v`` are ``v +- 1`` and
-    ``v +- width``) and those of the last map are remembered, so repeated
-    plans on one map (the rescue) pay once.
-    """
-    global _memo
-    if _memo is None or _memo[0]() is not cache or len(_memo[1]) * cache.size > _MEMO_CELLS:
-        _memo = (weakref.ref(cache), {})
-    memo = _memo[1]
-    missing = [g for g in dict.fromkeys(goals) if g not in memo]
-    h, w = cache.height, cache.width
-    wp = w + 2
-    padded_size = (h + 2) * wp
-    big = cache.size >= 0xFFFE
-    dtype, code = (np.uint32, "I") if big else (np.uint16, "H")
-    unseen = np.iinfo(dtype).max
-    free = np.zeros((h + 2, wp), dtype=bool)
-    free[1:-1, 1:-1] = ~cache.grid
-    row = np.where(free.ravel(), unseen, unseen - 1).astype(dtype)
-    steps = (wp, 1, -wp, -1)
-    for k0 in range(0, len(missing), _CHUNK):
-        if budget is not None:
-            budget.check()
-        chunk = missing[k0 : k0 + _CHUNK]
-        dist = np.tile(row, len(chunk))
-        front = np.arange(len(chunk), dtype=np.int64) * padded_size
-        front += [(g // w + 1) * wp + g % w + 1 for g in chunk]
-        dist[front] = 0
-        d = 0
-        while front.size:
-            d += 1
-            layer = []
-            # One direction at a time: a shift of a duplicate-free frontier has
-            # no duplicates, and cells claimed by an earlier direction are
-            # filtered out, so the next frontier needs no deduplication.
-            for s in steps:
-                c = front + s
-                c = c[dist[c] == unseen]
-                dist[c] = d
-                layer.append(c)
-            front = np.concatenate(layer)
-        inner = dist.reshape(len(chunk), h + 2, wp)[:, 1:-1, 1:-1]
-        inner = np.where(inner == unseen - 1, unseen, inner)
-        for g, table in zip(chunk, inner):
-            memo[g] = array(code, np.ascontiguousarray(table).tobytes())
-    return [memo[g] for g in goals]
+def distance_views(cache: DistanceCache, goals: Sequence[int], budget=None) -> list[memoryview]:
+    """The distance table of each flat goal cell (:meth:`DistanceTables.tables`), indexed by slot, as a
+    memoryview: read one entry at a time from Python it gives plain ints, several times faster than numpy."""
+    return [t.data for t in cache.tables.tables(goals, budget)]
 
 
 class PIBT:
     """The configuration generator for one instance: graph, goals and distance tables.
 
+    ``dists[i]`` is agent ``i``'s table indexed by slot (:func:`distance_views`; by default those of the
+    map's store); a caller that fetches them step by step may assign :attr:`dists` before each step.
     ``seed`` drives the random tie-breaking; ``swap`` enables the swap
     technique; ``rotations=False`` forbids cyclic moves (see the module text).
     """
@@ -120,9 +68,10 @@ class PIBT:
     ):
         self.nbrs = cache.nbrs
         self.size = cache.size
+        self.slot = cache.tables.slot_list
         self.goals = list(goals)
         self.n = len(self.goals)
-        self.dists = list(dists) if dists is not None else distance_tables(cache, self.goals)
+        self.dists = list(dists) if dists is not None else distance_views(cache, self.goals)
         self.rng = random.Random(seed)
         self.swap = swap
         self.rotations = rotations
@@ -187,11 +136,11 @@ class PIBT:
         own = self.preferences[i] if self.preferences is not None else None
         if own is not None:
             return list(own)
-        d = self.dists[i]
-        dv = d[v]
+        d, slot = self.dists[i], self.slot
+        dv = d[slot[v]]
         nb = self.nbrs[v]
-        closer = [u for u in nb if d[u] < dv]
-        farther = [u for u in nb if d[u] >= dv]
+        closer = [u for u in nb if d[slot[u]] < dv]
+        farther = [u for u in nb if d[slot[u]] >= dv]
         if len(closer) > 1:
             self._tie_break(closer)
         closer.append(v)
@@ -311,9 +260,9 @@ class PIBT:
         """Whether ``pusher`` (on ``at``, heading for ``ahead`` where ``puller`` is) and ``puller``
         must pass each other: pushing ``puller`` down the corridor while that brings ``pusher``
         closer reaches no side branch, and ``puller`` wants to go the other way."""
-        dp = self.dists[pusher]
+        dp, slot = self.dists[pusher], self.slot
         back, front = at, ahead
-        while dp[front] < dp[back]:
+        while dp[slot[front]] < dp[slot[back]]:
             count, way = self._exits(front, back)
             if count >= 2:
                 return False  # puller can step aside here
@@ -321,7 +270,8 @@ class PIBT:
                 break
             back, front = front, way
         dq = self.dists[puller]
-        return dq[back] < dq[front] and (dp[back] == 0 or dp[front] < dp[back])
+        b, f = slot[back], slot[front]
+        return dq[b] < dq[f] and (dp[b] == 0 or dp[f] < dp[b])
 
     def _room_behind(self, ahead: int, at: int) -> bool:
         """Whether backing off from ``at`` (away from ``ahead``) reaches a branching cell."""
