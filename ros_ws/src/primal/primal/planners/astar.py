@@ -12,6 +12,7 @@ shield, PIBT and LaCAM).
 
 from __future__ import annotations
 
+import functools
 import heapq
 import threading
 import time
@@ -105,6 +106,11 @@ class DistanceCache:
                 self._dist[goal] = d
         return d
 
+    @functools.cached_property
+    def dead_ends(self) -> list[bool]:
+        """Whether each flat cell is free with one free neighbour (kept: a fleet makes a PIBT at every arrival)."""
+        return [len(nb) == 1 for nb in self.nbrs]
+
     @property
     def tables(self) -> DistanceTables:
         """The map's store of compact distance tables (made on first use), which every planner and observation
@@ -192,10 +198,11 @@ class DistanceTables:
         """int64 distances to ``goals[k]`` at the entries ``slots[k]`` (any shape per goal; ``INF`` where the
         goal cannot be reached and at the blocked cells' entry)."""
         out = np.empty(slots.shape, dtype=np.int64)
-        for k, table in enumerate(self.tables(goals)):
-            row = table[slots[k]]
-            out[k] = row
-            out[k][row == np.iinfo(table.dtype).max] = INF
+        tables = self.tables(goals)
+        for k, table in enumerate(tables):
+            out[k] = table[slots[k]]
+        largest = np.array([0xFFFF if t.dtype == np.uint16 else 0xFFFFFFFF for t in tables])  # uint16 or uint32
+        out[out == largest.reshape(-1, *[1] * (slots.ndim - 1))] = INF
         return out
 
     def _search(self, goals: Sequence[int]) -> list[np.ndarray]:

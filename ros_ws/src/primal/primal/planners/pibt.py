@@ -77,7 +77,7 @@ class PIBT:
         self.rotations = rotations
         # A dead end holding an agent on its own goal is ignored when walking
         # corridors for the swap technique: that agent need not move.
-        self.dead_end = [len(nb) == 1 for nb in self.nbrs]
+        self.dead_end = cache.dead_ends
         self._occ_now: list[int] = []
         self._occ_next: list[int] = []
         self._next: list[int] = []

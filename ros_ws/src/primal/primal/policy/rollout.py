@@ -186,14 +186,19 @@ class PolicyRunner:
 
     def _gather(self, keys: Sequence[Hashable]) -> tuple[torch.Tensor, torch.Tensor]:
         """The LSTM state of ``keys``, zero for agents without one."""
-        rows = [self._state.get(k) for k in keys]
-        first = rows[0]
-        if first is not None and all(r is not None and r[0] is first[0] for r in rows):  # all from one call
-            idx = torch.tensor([r[2] for r in rows])  # type: ignore[index]  # all() above: no row is None
-            return first[0].index_select(0, idx), first[1].index_select(0, idx)
-        zero_h, zero_c = self.net.initial_state(1)
-        h = torch.cat([zero_h if r is None else r[0][r[2] : r[2] + 1] for r in rows])
-        c = torch.cat([zero_c if r is None else r[1][r[2] : r[2] + 1] for r in rows])
+        h = torch.zeros(len(keys), self.net.config.lstm)
+        c = torch.zeros_like(h)
+        # Rows grouped by the call that returned them (usually one: the last step's), one copy per group.
+        groups: dict[int, tuple[torch.Tensor, torch.Tensor, list[int], list[int]]] = {}
+        for i, k in enumerate(keys):
+            r = self._state.get(k)
+            if r is not None:
+                group = groups.setdefault(id(r[0]), (r[0], r[1], [], []))
+                group[2].append(i)
+                group[3].append(r[2])
+        for source_h, source_c, into, rows in groups.values():
+            at, src = torch.tensor(into), torch.tensor(rows)
+            h[at], c[at] = source_h.index_select(0, src), source_c.index_select(0, src)
         return h, c
 
     def _draws(self, keys: Sequence[Hashable], step: int | None) -> np.ndarray:
