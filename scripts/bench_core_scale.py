@@ -16,9 +16,10 @@ solve`` too); nothing is written into the repository.
     python scripts/bench_core_scale.py --agents 10000 --planners primal+shield --steps 2 --profile   # the profile
 
 ``--profile`` prints a cProfile of the second step (the first warm one).
-``--threads`` sets torch's threads (default 2: what ``primal lifelong`` gets
-from torch on a 2-core machine, which sets none).  Timings move with the
-machine's load: run it several times.
+``--threads`` sets torch's threads (default 1, as CONTRIBUTING asks; ``primal
+lifelong`` sets none, so it runs on torch's default, all cores: ``--threads 2``
+on a 2-core machine).  Timings move with the machine's load: run it several
+times.
 """
 
 from __future__ import annotations
@@ -98,7 +99,7 @@ def one_run(args) -> dict:
     }
     if profiler is not None:
         text = io.StringIO()
-        pstats.Stats(profiler, stream=text).sort_stats("tottime").print_stats(25)
+        pstats.Stats(profiler, stream=text).sort_stats("cumulative").print_stats(40)
         out["profile"] = text.getvalue()
     return out
 
@@ -123,7 +124,7 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=10, help="steps timed after the first (default 10)")
     p.add_argument("--side", type=int, default=500, help="the warehouse's side in cells (default 500)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--budget-mb", type=float, help="the distance tables' budget (default: the store's)")
     p.add_argument("--model", help="model file (default: the shipped model)")
     p.add_argument("--profile", action="store_true", help="print a cProfile of the second step of each run")
