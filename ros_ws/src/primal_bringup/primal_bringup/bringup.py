@@ -159,6 +159,8 @@ def node_parameters(
             "wait_for_planners_s": float(wait_for_planners_s),
             "step_period_s": float(step_period_s),
             "rescue_timeout_s": float(rescue_timeout_s),
+            # The fleet planner and the rescue send their moves on fleet/moves: no subscription per robot.
+            "per_robot_moves": not fleet_planner,
         }
     }
     if lifelong:

@@ -119,6 +119,11 @@ SIM_NODE = {
         1.0, "longest wait for the robots' moves of a step; a missing move is STAY", **_NON_NEGATIVE
     ),
     "step_period_s": Param(0.0, "shortest time between two steps", **_NON_NEGATIVE),
+    "per_robot_moves": Param(
+        True,
+        "take moves on each robot's <robot_id>/move as well as on fleet/moves; false: fleet/moves only "
+        "(every planner batches its moves), which saves the sim a subscription per robot",
+    ),
     "stale_after_missing": Param(
         3,
         "a robot whose planner sent no move for this many steps in a row shows STALE until it answers "

@@ -14,6 +14,7 @@
     step_timeout_s: 1.0       # longest wait for a step's moves; a missing move is STAY
     step_period_s: 0.0        # shortest time between two steps
     stale_after_missing: 3    # a robot whose planner sent no move this many steps in a row shows STALE until it answers; 0: never
+    per_robot_moves: true     # take moves on each <robot_id>/move too; false: fleet/moves only (every planner batches), a subscription per robot saved
     wait_for_planners_s: 30.0 # longest wait for every robot's first move (state 0 is repeated meanwhile)
     wait_for_subscribers: ""  # comma-separated node names (e.g. fleet_viz) step 1 also waits for on fleet/state, within wait_for_planners_s
     max_steps: 256            # end the episode after this many steps (a lifelong run lasts lifelong_steps)

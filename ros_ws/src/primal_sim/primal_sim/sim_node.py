@@ -269,13 +269,16 @@ class SimNode(Node):
 
     # --- moves and steps ----------------------------------------------------------
     def _subscribe(self, robot_id: str) -> None:
-        self._move_subs[robot_id] = self.create_subscription(
-            GridMove,
-            move_topic(robot_id),
-            lambda msg, rid=robot_id: self.on_move(rid, msg),
-            MOVE_QOS,
-            event_callbacks=MOVE_SUB_EVENTS,
-        )
+        # Each subscription is an entity the executor walks on every wake-up (the 10 ms tick too): at 1024
+        # robots about half a core (measured), which a fleet whose moves all come on fleet/moves need not pay.
+        if self.params["per_robot_moves"]:
+            self._move_subs[robot_id] = self.create_subscription(
+                GridMove,
+                move_topic(robot_id),
+                lambda msg, rid=robot_id: self.on_move(rid, msg),
+                MOVE_QOS,
+                event_callbacks=MOVE_SUB_EVENTS,
+            )
         if self.sim.robots[robot_id].kind == RobotKind.PHYSICAL:
             self._bridge_io[robot_id] = (
                 self.create_subscription(
