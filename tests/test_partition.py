@@ -12,15 +12,19 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from fleet_helpers import DATA, executable
 from primal.eventlog import replay
 from primal.fleet import RobotStatus
+from primal.movingai import write_map
 from ros_helpers import require_ros_env, wait_until
 
 SIM_NODE = executable("primal_sim", "sim_node")
 FLEET_PLANNER = executable("primal_planner", "fleet_planner_node")
+AGV = executable("primal_sim", "emulated_agv")
+BRIDGE = executable("primal_sim", "agv_bridge")
 RECORDER = os.path.join(os.path.dirname(__file__), "ros_helpers", "state_recorder.py")
 MAP, SCEN = DATA / "sparse-20.map", DATA / "sparse-20.scen"
 NEAR = [f"robot_{i}" for i in range(4)]  # planned beside the sim
@@ -223,3 +227,92 @@ def test_a_cut_link_holds_the_far_robots_and_they_rejoin_when_it_heals(ros_proce
     after = steps[healed_at:]
     assert all(any(r["robot_id"] == rid and r["move"] == "accepted" for e in after for r in e["robots"]) for rid in FAR)
     assert {s["robot_id"] for s in summary["silent_robots"]} == set(FAR), summary["silent_robots"]
+
+
+def test_a_physical_robot_whose_bridge_is_cut_off_is_held_stale_and_rejoins(ros_processes, two_hosts, tmp_path):
+    """The robot's computer (its emulated AGV and agv_bridge) across the link, the sim and the planner beside
+    each other: while cut off, the robot is held STALE where it is and the simulated robot goes on."""
+    write_map(tmp_path / "m.map", np.zeros((4, 8), dtype=bool))
+    (tmp_path / "fleet.yaml").write_text(
+        "robots:\n  - {robot_id: d, cell: [0, 0], goal: [7, 0]}\n  - {robot_id: a, cell: [0, 3], goal: [7, 3]}\n"
+    )
+    out = tmp_path / "run"
+    out.mkdir()
+    run = two_hosts.run
+    sim = ros_processes.start(
+        run(
+            two_hosts.sim,
+            [
+                SIM_NODE,
+                "--ros-args",
+                *[
+                    a
+                    for p in (
+                        f"map_path:={tmp_path / 'm.map'}",
+                        f"fleet_path:={tmp_path / 'fleet.yaml'}",
+                        "physical_robots:=d",
+                        "physical_stale_s:=1.0",
+                        "step_timeout_s:=0.5",
+                        "step_period_s:=0.5",
+                        "max_steps:=200",
+                        f"summary_path:={out / 'summary.json'}",
+                        f"event_log_path:={out / 'events.jsonl'}",
+                    )
+                    for a in ("-p", p)
+                ],
+            ],
+        ),
+        name="sim_node",
+        env=SUBNET_ENV,
+    )
+    others = [
+        ros_processes.start(
+            run(two_hosts.sim, [sys.executable, RECORDER, "--out", out / "states.jsonl"]),
+            name="recorder",
+            env=SUBNET_ENV,
+        ),
+        ros_processes.start(
+            run(two_hosts.sim, [FLEET_PLANNER, "--ros-args", "-p", "decision_mode:=greedy"]),
+            name="planner",
+            env=SUBNET_ENV,
+        ),
+        ros_processes.start(run(two_hosts.far, [AGV, "--ros-args", "-p", "robot_id:=d"]), name="agv", env=SUBNET_ENV),
+        ros_processes.start(
+            run(two_hosts.far, [BRIDGE, "--ros-args", "-p", "robot_id:=d"]), name="bridge", env=SUBNET_ENV
+        ),
+    ]
+    states_path = out / "states.jsonl"
+
+    def states() -> list[dict]:
+        if not states_path.exists():
+            return []
+        return [json.loads(line) for line in states_path.read_text().splitlines() if line.endswith("}")]
+
+    def d_moved() -> bool:
+        return any(s["robots"]["d"][:2] != [0, 0] for s in states())
+
+    wait_until(d_moved, "d to make a move over the link", timeout=120, processes=[sim, *others])
+    two_hosts.set_far_link(False)
+    cut_at = len(states())
+    wait_until(
+        lambda: any(s["robots"]["d"][2] == RobotStatus.STALE for s in states()[cut_at:]),
+        "d held STALE",
+        timeout=60,
+        processes=[sim],
+    )
+    held = states()[-1]["robots"]["d"][:2]
+    wait_until(lambda: len(states()) >= cut_at + 6, "the fleet stepping without d", timeout=60, processes=[sim])
+    during = states()[cut_at:]
+    two_hosts.set_far_link(True)
+    wait_until(lambda: sim.returncode is not None, "the fleet to finish", timeout=120, processes=others)
+    assert sim.returncode == 0, sim.describe()
+    ros_processes.stop(*others)
+
+    summary = json.loads((out / "summary.json").read_text())
+    report = replay(out / "events.jsonl", out / "summary.json")
+    assert report.violations == [] and summary["solved"], (report, summary)
+    stale = [s for s in during if s["robots"]["d"][2] == RobotStatus.STALE]
+    assert all(s["robots"]["d"][:2] == held for s in stale), stale  # held where it was
+    assert len({tuple(s["robots"]["a"][:2]) for s in during}) > 1  # a went on meanwhile
+    last = states()[-1]["robots"]["d"]
+    assert last[:2] == [7, 0] and last[2] == RobotStatus.ON_GOAL, last
