@@ -496,6 +496,8 @@ def main(argv=None) -> int:
             joins = sorted(parse_join(j) for j in args.join)
             if any(len(goals) > 1 for *_, goals in joins) and not (args.tasks or args.lifelong):
                 raise InputError("--join", "several goals need a lifelong scene (--tasks or --lifelong)")
+            if joins:
+                nodes["sim_node"]["per_robot_moves"] = True  # a joining robot brings a planner_node of its own
             exes = {name: _executable(*node_executable(name)) for name in nodes}
             join_exe = _executable("primal_planner", "planner_node")
             viz_exe = _executable("primal_sim", "fleet_viz") if args.rrd else None
