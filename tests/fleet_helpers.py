@@ -8,6 +8,14 @@ DATA = Path(__file__).parent / "data"
 INSTALL = Path(__file__).resolve().parents[1] / "ros_ws" / "install"
 
 
+# The deterministic stand-in for the policy (the planners' ``planner`` pibt) and the sim's step resolution that
+# makes its asks PIBT: tests of the fleet's infrastructure use them, so no model, shipped or retrained, decides
+# whether they pass.
+STAND_IN_PLANNER = "planner:=pibt"
+STAND_IN_SIM = "step_resolution:=shield"
+STAND_IN_BRINGUP = ("--planner", "pibt")
+
+
 def executable(package: str, name: str) -> Path:
     """A console script as colcon installs it (where `ros2 run` looks)."""
     return INSTALL / package / "lib" / package / name
@@ -47,21 +55,32 @@ def assert_each_fails_in_one_line(ros_processes, command, runs, name: str, timeo
 
 
 def core_scene(
-    map_path, scen_path, agents: int, seed: int, mode: str, max_steps: int, step_resolution: str = "random_order"
+    map_path,
+    scen_path,
+    agents: int,
+    seed: int,
+    mode: str,
+    max_steps: int,
+    step_resolution: str = "random_order",
+    planner: str = "primal",
 ):
     """A scene run in the test process without ROS (:func:`primal.policy.fleet_decider.run_fleet`) with the
-    shipped model: the reference a run through the nodes must equal.  Returns (step events, summary)."""
+    shipped model (``planner`` "pibt": the stand-in): the reference a run through the nodes must equal.
+    Returns (step events, summary)."""
     from primal.fleet import FleetSim, robots_from_scen
     from primal.occupancy import load_map
-    from primal.policy.fleet_decider import FleetDecider, run_fleet
+    from primal.policy.fleet_decider import DistanceDecider, FleetDecider, run_fleet
     from primal.policy.rollout import PolicyRunner
 
     grid = load_map(map_path).grid
     sim = FleetSim(grid, seed=seed, step_resolution=step_resolution)
     for s in robots_from_scen(scen_path, grid, agents):
         sim.add_robot(s.robot_id, s.cell, s.goal)
-    decider = FleetDecider(PolicyRunner.from_file(None, mode, seed), step_resolution=step_resolution)
-    summary = run_fleet(decider, sim, max_steps)
+    if planner == "pibt":
+        decider: FleetDecider | DistanceDecider = DistanceDecider()
+    else:
+        decider = FleetDecider(PolicyRunner.from_file(None, mode, seed), step_resolution=step_resolution)
+    summary = run_fleet(decider, sim, max_steps, source=planner)
     return [e for e in sim.pop_events() if e["event"] == "step"], summary
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from fleet_helpers import DATA, executable
+from fleet_helpers import DATA, STAND_IN_BRINGUP, executable
 from primal.fleet import RobotStatus
 from primal.grid import EAST
 from primal.movingai import write_map
@@ -188,8 +188,7 @@ def test_hybrid_fleet_with_emulated_physical_robots_reaches_every_goal_safely(ro
             "2",
             "--max-steps",
             "64",
-            "--decision-mode",
-            "sample",
+            *STAND_IN_BRINGUP,
             "--step-timeout",
             "10",
             "--summary",

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 
-from fleet_helpers import DATA, executable
+from fleet_helpers import DATA, STAND_IN_PLANNER, executable
 from primal.fleet import RobotStatus
 from primal.movingai import write_map
 from primal.occupancy import load_map
@@ -87,7 +87,9 @@ def test_a_map_that_shrinks_mid_run_holds_the_robots_it_strands_lost_and_the_oth
     (tmp_path / "short.map").write_text("type octile\nheight 3\nwidth 4\nmap\n....\n....\n")
     params = ("step_timeout_s:=3.0", "step_period_s:=0.2", "max_steps:=40")
     sim = start_sim(ros_processes, tmp_path, 5, *params)
-    ros_processes.start([FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=all"], name="fleet_planner")
+    ros_processes.start(
+        [FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=all", "-p", STAND_IN_PLANNER], name="fleet_planner"
+    )
     states, sub = watch_states(ros_node)
     wait_for_publishers(sub, executor=ros_executor, processes=[sim])
     wait_until(lambda: states and max(states) >= 2, "state 2", executor=ros_executor, processes=[sim], timeout=60)
@@ -171,7 +173,17 @@ def test_dropped_late_and_doubled_moves_stay_still_and_no_move_runs_twice(
     remaps = [a for rid in robots for a in ("-r", f"{rid}/move:={rid}/move_raw")]
     # Per-robot moves, which the relay's per-robot link carries (a FleetMoves would bypass it).
     planner = ros_processes.start(
-        [FLEET_PLANNER, "--ros-args", "-p", f"robot_ids:=[{', '.join(robots)}]", "-p", "batched_moves:=false", *remaps],
+        [
+            FLEET_PLANNER,
+            "--ros-args",
+            "-p",
+            f"robot_ids:=[{', '.join(robots)}]",
+            "-p",
+            "batched_moves:=false",
+            "-p",
+            STAND_IN_PLANNER,
+            *remaps,
+        ],
         name="fleet_planner",
     )
     wait_until(lambda: sim.returncode is not None, "the sim to finish", timeout=120, processes=[relay, planner])
@@ -247,9 +259,7 @@ def test_kill_9_of_any_node_in_a_loop_of_runs_leaves_the_rest_consistent_and_eac
                 "-p",
                 "robot_ids:=[robot_0, robot_1]",
                 "-p",
-                "decision_mode:=sample",
-                "-p",
-                f"seed:={run}",
+                STAND_IN_PLANNER,
             ],
             "planner_robot_2": [
                 PLANNER,
@@ -259,9 +269,7 @@ def test_kill_9_of_any_node_in_a_loop_of_runs_leaves_the_rest_consistent_and_eac
                 "-p",
                 "robot_id:=robot_2",
                 "-p",
-                "decision_mode:=sample",
-                "-p",
-                f"seed:={run}",
+                STAND_IN_PLANNER,
             ],
         }
         procs = {"sim_node": start_sim(ros_processes, run_dir, 3, *sim_params)}

@@ -82,6 +82,16 @@ def test_planner_nodes_grouped_in_containers_decide_as_one_process_each(ros_proc
     assert summary["robots"] == reference[1]["robots"]
 
 
+def test_the_pibt_stand_in_takes_the_cores_steps_with_no_model(ros_processes, tmp_path):
+    """``--planner pibt``: per-robot nodes, 4 to a planner_container, under the sim's shield, execute the same
+    steps as the core's :class:`DistanceDecider` (and so does the fleet planner, which shares the class)."""
+    ref_steps, ref_summary = core_scene(MAP, SCEN, AGENTS, SEED, MODE, MAX_STEPS, "shield", planner="pibt")
+    proc, summary, steps = run_bringup(ros_processes, tmp_path, "--planner", "pibt", "--planners-per-process", "4")
+    assert_all_on_goal(summary)
+    assert steps == ref_steps and summary["robots"] == ref_summary["robots"]
+    assert {r["source"] for e in steps for r in e["robots"]} == {"pibt"}
+
+
 def test_sigint_stops_every_process_of_the_scene(ros_node, ros_executor, ros_processes, tmp_path):
     import psutil
 

@@ -5,7 +5,8 @@ import pytest
 
 from fleet_helpers import write_tiny_model
 from primal.fleet import FleetSim, RobotView
-from primal.policy.fleet_decider import FleetDecider, SharedDecider, run_fleet
+from primal.planners.astar import distance_cache
+from primal.policy.fleet_decider import DistanceDecider, FleetDecider, SharedDecider, run_fleet
 from primal.policy.rollout import PolicyRunner
 
 GRID = np.zeros((12, 12), dtype=bool)
@@ -102,8 +103,13 @@ def test_goal_change_and_leaving_reset_memory(model):
     assert "went back" in warnings[0]
 
 
-def test_malformed_entries_are_left_out_with_a_warning(model):
-    d = decider(model)
+@pytest.mark.parametrize("kind", ["policy", "distance"])
+def test_malformed_entries_are_left_out_with_a_warning(model, kind):
+    if kind == "policy":
+        d = decider(model)
+    else:
+        d = DistanceDecider()
+        d.set_map(GRID)
     robots = ROBOTS[:2] + [
         RobotView("far", (40, 2), (1, 1)),
         RobotView("r0", (5, 5), (6, 6)),
@@ -126,3 +132,47 @@ def test_run_fleet_is_the_scene_without_ros(model):
     sim = FleetSim(GRID, seed=2)
     sim.add_robot("a", (0, 0), (11, 11))
     assert run_fleet(decider(model), sim, max_steps=5)["steps"] == 5
+
+
+# A corridor with one bay above its middle: two robots that must pass each other.
+CORRIDOR = np.ones((3, 9), dtype=bool)
+CORRIDOR[1, :] = False
+CORRIDOR[2, 4] = False
+
+
+def distance_scene(step_resolution, grid=CORRIDOR, robots=(("a", (0, 1), (8, 1)), ("b", (8, 1), (0, 1))), steps=40):
+    sim = FleetSim(grid, seed=3, step_resolution=step_resolution)
+    for rid, cell, goal in robots:
+        sim.add_robot(rid, cell, goal)
+    summary = run_fleet(DistanceDecider(), sim, max_steps=steps)
+    return summary, [e for e in sim.pop_events() if e["event"] == "step"]
+
+
+def test_the_distance_stand_in_asks_for_shortest_path_moves_and_stays_on_goal():
+    d = DistanceDecider()
+    d.set_map(GRID)
+    robots = [*ROBOTS, RobotView("home", (6, 6), (6, 6)), RobotView("walled", (0, 0), (5, 4))]  # (5, 4): a wall
+    decisions, warnings = d.decide(0, robots)
+    assert warnings == [] and [x.step for x in decisions] == [1] * len(robots)
+    cache = distance_cache(GRID)
+    for r, x in zip(robots, decisions):
+        np.testing.assert_array_equal(x.probabilities, np.full(5, 0.2, dtype=np.float32))
+        if r.robot_id in ("home", "walled"):
+            assert x.action == 0, r
+            continue
+        dx, dy = [(0, 0), (0, 1), (1, 0), (0, -1), (-1, 0)][x.action]
+        after = (r.cell[0] + dx, r.cell[1] + dy)
+        assert cache.distance(after, r.goal) == cache.distance(r.cell, r.goal) - 1, (r, x)
+    assert d.decide(0, robots) == ([], [])  # a step is decided once
+    # NORTH and EAST are as short; a robot parked on its goal north of it: EAST.
+    parked = [RobotView("mover", (0, 0), (2, 2)), RobotView("parked", (0, 1), (0, 1))]
+    assert [x.action for x in d.decide(1, parked)[0]] == [2, 0]
+
+
+def test_under_the_shield_the_distance_stand_in_passes_where_the_paper_rule_waits_for_ever():
+    waited, _ = distance_scene("random_order")
+    assert not waited["solved"] and waited["steps"] == 40
+    summary, events = distance_scene("shield")
+    again, events_again = distance_scene("shield")
+    assert summary["solved"] and summary["steps"] < 40, summary
+    assert events == events_again  # deterministic

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from fleet_helpers import DATA, executable
+from fleet_helpers import DATA, STAND_IN_PLANNER, STAND_IN_SIM, executable
 from primal.fleet import RobotStatus
 from primal.grid import EAST
 from primal.movingai import write_map
@@ -32,7 +32,8 @@ def _ros_env():
     require_ros_env()
 
 
-# Scenes run with step_period_s 0.3, so that the test acts on a fleet still under way.
+# Scenes run with step_period_s 0.3, so that the test acts on a fleet still under way, and with the stand-in
+# planner (fleet_helpers.STAND_IN_PLANNER).
 def start_sim(ros_processes, tmp_path, agents, *params):
     args = [
         SIM_NODE,
@@ -47,6 +48,8 @@ def start_sim(ros_processes, tmp_path, agents, *params):
         f"summary_path:={tmp_path / 'summary.json'}",
         "-p",
         f"event_log_path:={tmp_path / 'events.jsonl'}",
+        "-p",
+        STAND_IN_SIM,
     ]
     for p in params:
         args += ["-p", p]
@@ -63,7 +66,7 @@ def start_planner(ros_processes, rid, *ros_args):
             "-p",
             f"robot_id:={rid}",
             "-p",
-            "decision_mode:=sample",
+            STAND_IN_PLANNER,
             *ros_args,
         ],
         name=f"planner_{rid}",
@@ -154,6 +157,7 @@ def test_a_planner_that_missed_the_latched_map_asks_for_it_and_the_summary_names
         "step_timeout_s:=0.3",
         "wait_for_planners_s:=20.0",
         "max_steps:=100",
+        STAND_IN_SIM,
     )
     sim = ros_processes.start([SIM_NODE, "--ros-args", *[a for p in params for a in ("-p", p)]], name="sim_node")
     start_planner(ros_processes, "robot_0")
@@ -183,7 +187,7 @@ def test_robots_added_removed_and_goals_changed_at_runtime_all_finish(ros_node, 
 
     sim = start_sim(ros_processes, tmp_path, 3, "step_timeout_s:=5.0", "max_steps:=150", "step_period_s:=0.3")
     ros_processes.start(
-        [FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=all", "-p", "decision_mode:=sample"], name="fleet_planner"
+        [FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=all", "-p", STAND_IN_PLANNER], name="fleet_planner"
     )
     states, sub = watch_states(ros_node)
     clients = {
@@ -307,7 +311,7 @@ def test_a_restarted_sim_resumes_from_its_event_log_and_nothing_moves_meanwhile(
     log = tmp_path / "events.jsonl"
     sim = start_sim(ros_processes, tmp_path, 3, "step_timeout_s:=5.0", "max_steps:=150", "step_period_s:=0.3")
     planner = ros_processes.start(
-        [FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=all", "-p", "decision_mode:=sample"], name="fleet_planner"
+        [FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=all", "-p", STAND_IN_PLANNER], name="fleet_planner"
     )
     seen = []
     sub = ros_node.create_subscription(FleetState, "fleet/state", seen.append, STATE_QOS)

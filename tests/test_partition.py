@@ -15,7 +15,7 @@ import sys
 import numpy as np
 import pytest
 
-from fleet_helpers import DATA, executable
+from fleet_helpers import DATA, STAND_IN_PLANNER, STAND_IN_SIM, executable
 from primal.eventlog import replay
 from primal.fleet import RobotStatus
 from primal.movingai import write_map
@@ -105,6 +105,8 @@ def scene(ros_processes, hosts, out, sim_ns, far_ns, *sim_params, env=None):
                 f"summary_path:={out / 'summary.json'}",
                 "-p",
                 f"event_log_path:={out / 'events.jsonl'}",
+                "-p",
+                STAND_IN_SIM,
                 *[a for p in sim_params for a in ("-p", p)],
             ],
         ),
@@ -128,7 +130,7 @@ def scene(ros_processes, hosts, out, sim_ns, far_ns, *sim_params, env=None):
                     "-p",
                     f"robot_ids:=[{', '.join(robots)}]",
                     "-p",
-                    "decision_mode:=greedy",
+                    STAND_IN_PLANNER,
                 ],
             ),
             name=f"planner_{side}-{out.name}",
@@ -257,6 +259,7 @@ def test_a_physical_robot_whose_bridge_is_cut_off_is_held_stale_and_rejoins(ros_
                         "max_steps:=200",
                         f"summary_path:={out / 'summary.json'}",
                         f"event_log_path:={out / 'events.jsonl'}",
+                        STAND_IN_SIM,
                     )
                     for a in ("-p", p)
                 ],
@@ -272,7 +275,7 @@ def test_a_physical_robot_whose_bridge_is_cut_off_is_held_stale_and_rejoins(ros_
             env=SUBNET_ENV,
         ),
         ros_processes.start(
-            run(two_hosts.sim, [FLEET_PLANNER, "--ros-args", "-p", "decision_mode:=greedy"]),
+            run(two_hosts.sim, [FLEET_PLANNER, "--ros-args", "-p", STAND_IN_PLANNER]),
             name="planner",
             env=SUBNET_ENV,
         ),

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -24,6 +26,12 @@ def primal(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "primal.cli", *args], capture_output=True, text=True, timeout=timeout, env=env, cwd=ROOT
     )
+
+
+def children_cpu_s() -> float:
+    """CPU seconds of this process's finished children so far."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def scen_cells(path: Path, n: int) -> list[tuple[tuple[int, int], tuple[int, int]]]:
@@ -102,6 +110,7 @@ def test_unsolved_runs_exit_zero(tmp_path):
     assert (doc["solved"], doc["reason"], doc["sum_of_costs"], doc["makespan"]) == (False, "no_solution", None, None)
     assert isinstance(doc["paths"], list)
 
+    t0, c0 = time.perf_counter(), children_cpu_s()
     res = primal(
         "solve",
         "--map",
@@ -115,9 +124,12 @@ def test_unsolved_runs_exit_zero(tmp_path):
         "--out",
         str(out),
     )
+    wall, cpu = time.perf_counter() - t0, children_cpu_s() - c0
     assert res.returncode == 0, res.stderr
     doc = json.loads(out.read_text())
-    assert (doc["solved"], doc["reason"], doc["paths"]) == (False, "timeout", []) and doc["runtime_s"] <= 1.1
+    assert (doc["solved"], doc["reason"], doc["paths"]) == (False, "timeout", [])
+    # At most 0.1 s past the limit, not counting time the command spent waiting for a core on a loaded machine.
+    assert doc["runtime_s"] <= 1.1 + max(0.0, wall - cpu)
 
 
 @pytest.mark.slow

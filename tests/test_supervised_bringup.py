@@ -8,7 +8,7 @@ import psutil
 import pytest
 
 import fleet_helpers
-from fleet_helpers import DATA, executable, scene_args
+from fleet_helpers import DATA, STAND_IN_BRINGUP, executable, scene_args
 from primal.fleet import robots_from_scen
 from primal.movingai import write_scen
 from primal.occupancy import load_map
@@ -31,7 +31,7 @@ def _ros_env():
 
 
 def scene(*extra, max_steps=256, step_timeout_s=1.0) -> list:
-    return [*scene_args(MAP, SCEN, AGENTS, max_steps, 0, "sample", step_timeout_s), *extra]
+    return [*scene_args(MAP, SCEN, AGENTS, max_steps, 0, "sample", step_timeout_s), *STAND_IN_BRINGUP, *extra]
 
 
 def kill_when(proc, events_path, what: str, ready, names: list[str]) -> int:

@@ -31,7 +31,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from primal_bringup.supervisor import RespawnPolicy
-from primal_ros.parameters import RESCUE_PLANNER, SIM_NODE
+from primal_ros.parameters import POLICY, RESCUE_PLANNER, SIM_NODE
 
 ARGUMENTS = {
     "map": ("", "MovingAI .map or Nav2 map .yaml"),
@@ -47,7 +47,12 @@ ARGUMENTS = {
     "model": ("", "model file (empty: the shipped model)"),
     "decision_mode": ("", "greedy or sample (empty: the model's)"),
     "step_timeout": (str(SIM_NODE["step_timeout_s"].default), SIM_NODE["step_timeout_s"].description + ", seconds"),
-    "step_resolution": (SIM_NODE["step_resolution"].default, SIM_NODE["step_resolution"].description),
+    "step_resolution": (
+        "",
+        SIM_NODE["step_resolution"].description
+        + f" (empty: shield with planner pibt, else {SIM_NODE['step_resolution'].default})",
+    ),
+    "planner": ("primal", POLICY["planner"].description),
     "fleet_planner": ("false", "one batched fleet_planner_node instead of one planner_node per robot"),
     "planners_per_process": ("1", "per-robot planner nodes per planner_container process (1: a planner_node each)"),
     "physical": ("0", "the first K robots are physical: an emulated_agv and an agv_bridge each"),
@@ -90,6 +95,7 @@ def _nodes(context):
         event_log_path=arg["event_log"],
         step_timeout_s=float(arg["step_timeout"]),
         step_resolution=arg["step_resolution"],
+        planner=arg["planner"],
         physical=int(arg["physical"]),
         rescue=arg["rescue"].lower() in ("true", "1"),
         stall_steps=int(arg["stall_steps"]),

@@ -51,7 +51,7 @@ from primal.lifelong.tasks import read_tasks
 from primal.occupancy import load_map
 from primal_bringup.supervisor import EventLogTail, RespawnPolicy, Supervisor
 from primal_ros.interface import grid_cell
-from primal_ros.parameters import RESCUE_PLANNER, SIM_NODE
+from primal_ros.parameters import PLANNERS, RESCUE_PLANNER, SIM_NODE
 
 RESCUE_NODE = "rescue_planner"
 CONTAINER = "planner_container"
@@ -85,7 +85,8 @@ def node_parameters(
     summary_path: str = "",
     event_log_path: str = "",
     step_timeout_s: float = SIM_NODE["step_timeout_s"].default,
-    step_resolution: str = SIM_NODE["step_resolution"].default,
+    step_resolution: str = "",
+    planner: str = "primal",
     wait_for_planners_s: float = WAIT_FOR_PLANNERS_S,
     rescue: bool = False,
     stall_steps: int = RESCUE_PLANNER["stall_steps"].default,
@@ -107,6 +108,8 @@ def node_parameters(
     (:func:`container_arguments`).  With ``rescue`` a ``rescue_planner`` node joins them.
     The first ``physical`` robots get ``emulated_agv_<robot_id>`` and
     ``agv_bridge_<robot_id>`` nodes (executables: :func:`node_executable`).
+    ``planner`` is the planners' (POLICY's ``planner``); ``step_resolution`` empty: ``shield`` for the ``pibt``
+    planner (under which it is PIBT), else the sim's default.
     With ``recorded`` the sim's step 1 waits for ``fleet_viz`` too (the recording starts at state 0).
     A lifelong scene takes its robots from ``tasks_path`` (in place of ``scen_path``), or, with
     ``lifelong``, draws goals for the scenario's; ``lifelong_steps`` 0: the sim's default length.
@@ -130,9 +133,14 @@ def node_parameters(
         raise InputError("--planners-per-process", f"must be >= 1, got {planners_per_process}")
     if fleet_planner and planners_per_process > 1:
         raise InputError("--planners-per-process", "groups per-robot planners: not with --fleet-planner")
+    if planner not in PLANNERS:
+        raise InputError("--planner", f"must be one of {', '.join(PLANNERS)}, got {planner!r}")
+    if not step_resolution:
+        step_resolution = "shield" if planner == "pibt" else SIM_NODE["step_resolution"].default
     if step_resolution not in STEP_RESOLUTIONS:
         raise InputError("--step-resolution", f"must be one of {', '.join(STEP_RESOLUTIONS)}, got {step_resolution!r}")
     policy = {
+        "planner": planner,
         "model_path": model_path,
         "decision_mode": decision_mode,
         "seed": seed,
@@ -325,8 +333,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--step-resolution",
         choices=STEP_RESOLUTIONS,
-        default=resolution.default,
-        help=f"{resolution.description} (default {resolution.default}); the planners decide to match",
+        default="",
+        help=f"{resolution.description} (default shield with --planner pibt, else {resolution.default}); "
+        "the planners decide to match",
+    )
+    p.add_argument(
+        "--planner",
+        choices=PLANNERS,
+        default="primal",
+        help="the robots' planner: primal (the learned policy, default) or pibt (a deterministic stand-in that needs "
+        "no model: shortest-path asks, which the sim's shield resolves as plain PIBT)",
     )
     p.add_argument(
         "--step-period",
@@ -481,6 +497,7 @@ def main(argv=None) -> int:
                 event_log_path=event_log,
                 step_timeout_s=args.step_timeout,
                 step_resolution=args.step_resolution,
+                planner=args.planner,
                 wait_for_planners_s=args.wait_for_planners,
                 rescue=args.rescue,
                 stall_steps=args.stall_steps,

@@ -23,5 +23,5 @@ uint32[] steps_on_goal
 uint32[] goals_reached
 # Fleet step of each robot's last position report.
 uint64[] last_update_step
-# Who commands each robot: "primal", "rescue" or "none".
+# Who commands each robot: "primal", "pibt", "rescue" or "none".
 string[] planner

@@ -14,7 +14,8 @@ uint8 WEST=4
 uint8 action
 
 # The policy's probability of each action, indexed by the constants above;
-# all zero when the move did not come from a policy.
+# uniform from a planner with no preference among the moves it did not ask
+# for ("pibt"); all zero for a bare command (the sim's shield takes it first).
 float32[5] probabilities
-# Who chose it, e.g. "primal" or "rescue".
+# Who chose it, e.g. "primal", "pibt" or "rescue".
 string source

@@ -11,7 +11,7 @@ from rclpy.node import Node
 
 from primal.errors import InputError
 from primal.fleet import RESCUE, STEP_RESOLUTIONS, RobotView, check_robot_id
-from primal.policy.fleet_decider import Decision, FleetDecider, SharedDecider
+from primal.policy.fleet_decider import Decision, DistanceDecider, FleetDecider, SharedDecider
 from primal_msgs.msg import FleetMoves, FleetState, GridMove
 from primal_ros.interface import (
     FRAME_ID,
@@ -28,7 +28,7 @@ from primal_ros.interface import (
     received_map,
     received_robots,
 )
-from primal_ros.parameters import declare
+from primal_ros.parameters import PLANNERS, declare
 
 # Each model file's network, loaded once per process: the nodes of a planner_container share it (each node
 # keeps its own PolicyRunner, so its own robots' LSTM state).
@@ -111,8 +111,13 @@ class PolicyPlannerNode(Node):
             raise InputError(
                 "step_resolution", f"must be one of {', '.join(STEP_RESOLUTIONS)}, got {self.p['step_resolution']!r}"
             )
+        if self.p["planner"] not in PLANNERS:
+            raise InputError("planner", f"must be one of {', '.join(PLANNERS)}, got {self.p['planner']!r}")
+        self.source = self.p["planner"]  # the moves' GridMove.source
         if share_decisions:
-            key = tuple(self.p[k] for k in ("model_path", "decision_mode", "seed", "distance_cap", "step_resolution"))
+            key = tuple(
+                self.p[k] for k in ("planner", "model_path", "decision_mode", "seed", "distance_cap", "step_resolution")
+            )
             if key not in _deciders:
                 _deciders[key] = SharedDecider(self._make_decider())
             self.decider = _deciders[key]
@@ -135,7 +140,10 @@ class PolicyPlannerNode(Node):
         if self.p["map_request_s"]:
             self._map_timer = self.create_timer(self.p["map_request_s"], self._request_map)
 
-    def _make_decider(self) -> FleetDecider:
+    def _make_decider(self) -> FleetDecider | DistanceDecider:
+        if self.p["planner"] == "pibt":
+            self.get_logger().info("planner pibt: shortest-path moves, no model")
+            return DistanceDecider()
         return FleetDecider(self._load_runner(), self.p["distance_cap"] or None, self.p["step_resolution"])
 
     def _load_runner(self):
@@ -259,10 +267,10 @@ class PolicyPlannerNode(Node):
                 [d.robot_id for d in decisions],
                 [d.action for d in decisions],
                 [d.probabilities for d in decisions],
-                "primal",
+                self.source,
                 stamp,
             )
             self._send(self._moves_publisher, batch)
         else:
             for d in decisions:
-                self._send(self.publisher(d.robot_id), move_msg(d, stamp))
+                self._send(self.publisher(d.robot_id), move_msg(d, stamp, self.source))

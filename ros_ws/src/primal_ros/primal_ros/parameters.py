@@ -170,7 +170,14 @@ SIM_NODE = {
 }
 
 # Both policy planners (planner_node, fleet_planner_node).
+PLANNERS = ("primal", "pibt")  # POLICY's ``planner`` values
+
 POLICY = {
+    "planner": Param(
+        "primal",
+        "primal (the learned policy) or pibt (no model: each robot asks for its shortest-path move; under the "
+        "sim's step_resolution shield the fleet steps as plain PIBT, the same moves whatever model is shipped)",
+    ),
     "model_path": Param("", "model file (.safetensors); empty: the shipped model"),
     "distance_cap": Param(0.0, "goal distance cap of the observation; 0: the model's", **_NON_NEGATIVE),
     "decision_mode": Param("", "greedy or sample; empty: the model's, else greedy"),

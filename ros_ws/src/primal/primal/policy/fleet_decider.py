@@ -5,7 +5,9 @@ process) run this same class, so they decide identically: each robot's
 observation is built from the map and every robot's cell and goal (others
 are seen only through the field of view), and :meth:`PolicyRunner.decide`
 keeps each robot's LSTM state by id and draws sampled actions per
-(robot, step).
+(robot, step).  :class:`DistanceDecider` stands in for the policy where no
+model should matter (shortest-path asks, which the sim's shield resolves as
+PIBT).
 """
 
 from __future__ import annotations
@@ -17,8 +19,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..fleet import RESCUE, RobotView
-from ..grid import Cell
+from ..grid import DELTAS, NUM_ACTIONS, STAY, Cell
 from ..observation import ObservationBuilder
+from ..planners.astar import INF, distance_cache
 from ..world import valid_action_masks
 
 if TYPE_CHECKING:  # torch stays out of processes that only use the message types (the sim node)
@@ -31,6 +34,34 @@ class Decision:
     step: int  # the fleet step the move is for
     action: int
     probabilities: np.ndarray  # float32 (5,)
+
+
+def read_entries(grid: np.ndarray, robots: Sequence[RobotView], warnings: list[str]):
+    """The robots of a fleet state a decider can use: ``(ids, cells, goals)``, each robot once, cell and goal
+    on the map; one line in ``warnings`` for each entry left out."""
+    h, w = grid.shape
+    ids: list[str] = []
+    cells: list[Cell] = []
+    goals: list[Cell] = []
+    seen: set[str] = set()
+    for r in robots:
+        if r.robot_id in seen:
+            warnings.append(f"robot {r.robot_id!r}: listed twice in the fleet state; the second entry left out")
+            continue
+        (cx, cy), (gx, gy) = r.cell, r.goal
+        if not (0 <= cx < w and 0 <= cy < h and 0 <= gx < w and 0 <= gy < h):
+            bad = [
+                f"{name} {c} is outside the {w}x{h} map"
+                for name, c in (("cell", r.cell), ("goal", r.goal))
+                if not (0 <= c[0] < w and 0 <= c[1] < h)
+            ]
+            warnings.append(f"robot {r.robot_id!r}: {'; '.join(bad)}; left out")
+            continue
+        seen.add(r.robot_id)
+        ids.append(r.robot_id)
+        cells.append(r.cell)
+        goals.append(r.goal)
+    return ids, cells, goals
 
 
 class FleetDecider:
@@ -98,26 +129,7 @@ class FleetDecider:
                 self._last_cell.clear()
         self.last_step = step
 
-        h, w = self.grid.shape
-        ids, cells, goals = [], [], []
-        seen: set[str] = set()
-        for r in robots:
-            if r.robot_id in seen:
-                warnings.append(f"robot {r.robot_id!r}: listed twice in the fleet state; the second entry left out")
-                continue
-            (cx, cy), (gx, gy) = r.cell, r.goal
-            if not (0 <= cx < w and 0 <= cy < h and 0 <= gx < w and 0 <= gy < h):
-                bad = [
-                    f"{name} {c} is outside the {w}x{h} map"
-                    for name, c in (("cell", r.cell), ("goal", r.goal))
-                    if not (0 <= c[0] < w and 0 <= c[1] < h)
-                ]
-                warnings.append(f"robot {r.robot_id!r}: {'; '.join(bad)}; left out")
-                continue
-            seen.add(r.robot_id)
-            ids.append(r.robot_id)
-            cells.append(r.cell)
-            goals.append(r.goal)
+        ids, cells, goals = read_entries(self.grid, robots, warnings)
 
         mine = [i for i, rid in enumerate(ids) if controlled is None or rid in controlled]
         keys = [ids[i] for i in mine]
@@ -142,6 +154,67 @@ class FleetDecider:
         return [Decision(rid, step + 1, a, p) for rid, a, p in zip(keys, actions.tolist(), probs)], warnings
 
 
+class DistanceDecider:
+    """The stand-in for the policy that needs no model: each robot asks for its move along a shortest path to
+    its goal (of equals, one into a cell no robot stands on, then the lowest action id; STAY on the goal) and
+    states no preference among the others (uniform probabilities).
+
+    The sim's shield ranks the cells of a robot without a confident preference as PIBT does (closer, stay,
+    farther, by true distance), so under ``step_resolution: shield`` the fleet steps as plain PIBT: the same
+    moves from the same states, whatever model is shipped.  Under ``random_order`` the asks execute as sent,
+    and two robots that face each other in a corridor wait for ever.
+    """
+
+    PROBABILITIES = np.full(NUM_ACTIONS, 1.0 / NUM_ACTIONS, dtype=np.float32)
+
+    def __init__(self) -> None:
+        self.grid: np.ndarray | None = None
+        self.last_step: int | None = None
+
+    @property
+    def has_map(self) -> bool:
+        return self.grid is not None
+
+    def set_map(self, grid: np.ndarray) -> bool:
+        grid = np.asarray(grid, dtype=bool)
+        if self.grid is not None and self.grid.shape == grid.shape and np.array_equal(self.grid, grid):
+            return False
+        self.grid = grid
+        return True
+
+    def decide(
+        self, step: int, robots: Sequence[RobotView], controlled: Collection[str] | None = None
+    ) -> tuple[list[Decision], list[str]]:
+        """As :meth:`FleetDecider.decide`."""
+        if self.grid is None:
+            raise RuntimeError("DistanceDecider.decide before set_map")
+        warnings: list[str] = []
+        if step == self.last_step:
+            return [], warnings
+        self.last_step = step
+        ids, cells, goals = read_entries(self.grid, robots, warnings)
+        mine = [i for i, rid in enumerate(ids) if controlled is None or rid in controlled]
+        if not mine:
+            return [], warnings
+        h, w = self.grid.shape
+        tables = distance_cache(self.grid).tables
+        pos = np.array([cells[i] for i in mine], dtype=np.int64).reshape(-1, 2)
+        goal = np.array([goals[i] for i in mine], dtype=np.int64).reshape(-1, 2)
+        targets = pos[:, None, :] + DELTAS[None, :, :]  # (k, 5, 2): each action's cell, STAY's the robot's own
+        x, y = targets[..., 0], targets[..., 1]
+        inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+        v = np.where(inside, y * w + x, 0)
+        d = tables.values((goal[:, 1] * w + goal[:, 0]).tolist(), tables.slot[v])
+        d[~inside | self.grid.ravel()[v]] = INF
+        # Of equally short moves, one into a cell no robot stands on: a physical robot makes only the move it
+        # asked for, so it must not wait behind a robot parked on its goal when a way round is as short.
+        flat = np.array(cells, dtype=np.int64).reshape(-1, 2)
+        taken = np.isin(v, flat[:, 1] * w + flat[:, 0])
+        taken[:, STAY] = False
+        actions = (2 * d + taken).argmin(axis=1).tolist()  # the first of equals; STAY where no move gets closer
+        return [Decision(ids[i], step + 1, a, self.PROBABILITIES.copy()) for i, a in zip(mine, actions)], warnings
+
+
 class SharedDecider:
     """One :class:`FleetDecider` for several planners of one process (a planner container's nodes), each
     deciding for robots of its own: the first of them to take a fleet state decides for every member's
@@ -152,7 +225,7 @@ class SharedDecider:
     are left out, as every planner leaves them out.
     """
 
-    def __init__(self, decider: FleetDecider):
+    def __init__(self, decider: FleetDecider | DistanceDecider):
         self.decider = decider
         self.members: set[str] = set()
         # The last two steps' decisions by robot: a member that takes state k after another took k + 1
@@ -181,16 +254,19 @@ class SharedDecider:
         return [decided[rid] for rid in controlled if rid in decided], warnings
 
 
-def run_fleet(decider: FleetDecider, sim, max_steps: int, stop_when_solved: bool = True) -> dict:
+def run_fleet(
+    decider: FleetDecider | DistanceDecider, sim, max_steps: int, stop_when_solved: bool = True, source: str = "primal"
+) -> dict:
     """The ROS scene without ROS: ``decider`` plans every robot of ``sim`` (a started or fresh
     :class:`primal.fleet.FleetSim`) step by step, as the sim node and planner nodes do when every
-    move arrives in time; returns the summary.  Tests compare the nodes' event logs with this run."""
+    move arrives in time (sent by ``source``, the nodes' ``planner``); returns the summary.  Tests compare
+    the nodes' event logs with this run."""
     decider.set_map(sim.grid)
     sim.start()
     while sim.step < max_steps and not (stop_when_solved and sim.solved()):
         views = [RobotView(r.robot_id, r.cell, r.goal) for r in sim.state()]
         decisions, _ = decider.decide(sim.step, views)
         for d in decisions:
-            sim.submit_move(d.robot_id, d.step, d.action, probabilities=d.probabilities)
+            sim.submit_move(d.robot_id, d.step, d.action, source=source, probabilities=d.probabilities)
         sim.advance()
     return sim.summary()
