@@ -85,7 +85,8 @@ def test_a_map_that_shrinks_mid_run_holds_the_robots_it_strands_lost_and_the_oth
     # Columns x >= 16 cut off: robots 0, 1 and 2 have their goal there (0 and 2 their cell too), 3 and 4 not.
     write_map(tmp_path / "cropped.map", load_map(MAP).grid[:, :16])
     (tmp_path / "short.map").write_text("type octile\nheight 3\nwidth 4\nmap\n....\n....\n")
-    params = ("step_timeout_s:=3.0", "step_period_s:=0.2", "max_steps:=40")
+    # Steps of 0.4 s: with the stand-in planner the scene could be solved before the map changes.
+    params = ("step_timeout_s:=3.0", "step_period_s:=0.4", "max_steps:=40")
     sim = start_sim(ros_processes, tmp_path, 5, *params)
     ros_processes.start(
         [FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=all", "-p", STAND_IN_PLANNER], name="fleet_planner"

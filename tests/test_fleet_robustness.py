@@ -185,9 +185,12 @@ def test_robots_added_removed_and_goals_changed_at_runtime_all_finish(ros_node, 
     from primal_msgs.msg import GridCell
     from primal_msgs.srv import AddRobot, RemoveRobot, SetGoal
 
-    sim = start_sim(ros_processes, tmp_path, 3, "step_timeout_s:=5.0", "max_steps:=150", "step_period_s:=0.3")
+    # robot_2 has no planner: the scene cannot be solved before the test removes it, however fast the others
+    # are (a missing move costs a step 0.5 s).
+    sim = start_sim(ros_processes, tmp_path, 3, "step_timeout_s:=0.5", "wait_for_planners_s:=10.0", "max_steps:=150")
     ros_processes.start(
-        [FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=all", "-p", STAND_IN_PLANNER], name="fleet_planner"
+        [FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=[robot_0, robot_1, late]", "-p", STAND_IN_PLANNER],
+        name="fleet_planner",
     )
     states, sub = watch_states(ros_node)
     clients = {

@@ -110,6 +110,28 @@ def test_malformed_fleet_messages_are_refused_in_one_line():
         fleet_moves(moves)
 
 
+def test_process_events_read_back_as_the_event_log_records_them():
+    from primal.errors import InputError
+    from primal_ros.interface import process_event, process_event_msg
+
+    death = {"process": "planner_robot_1", "status": -9, "step": 5, "at_s": 3.2, "downtime_s": None}
+    assert process_event(process_event_msg(1, "exited", death)) == {
+        "seq": 1,
+        "process": "planner_robot_1",
+        "what": "exited",
+        "at_step": 5,
+        "status": -9,
+    }
+    back = {**death, "downtime_s": 1.0824, "restarted": True}
+    assert process_event(process_event_msg(2, "restarted", back))["downtime_s"] == 1.082
+    early = process_event(process_event_msg(3, "given_up", {**death, "step": None}))
+    assert early["at_step"] == -1 and "status" not in early and "downtime_s" not in early
+    odd = process_event_msg(4, "exited", death)
+    odd.event = "exploded"
+    with pytest.raises(InputError, match=r"^fleet/supervision seq 4: event must be one of exited, restarted, "):
+        process_event(odd)
+
+
 def test_grid_move_crosses_processes(ros_node, ros_executor, ros_processes):
     from primal_msgs.msg import GridMove
 

@@ -15,6 +15,7 @@ from primal.occupancy import load_map
 from primal_bringup.supervisor import EventLogTail
 from ros_helpers import clean_fastdds_shm, require_ros_env, wait_until
 from test_faults import checked_log, step_records
+from test_fleet_viz import read as read_rrd
 
 BRINGUP = executable("primal_bringup", "fleet_bringup")
 MAP, SCEN = DATA / "sparse-20.map", DATA / "sparse-20.scen"
@@ -30,8 +31,16 @@ def _ros_env():
     clean_fastdds_shm()  # the killed processes' shared memory
 
 
-def scene(*extra, max_steps=256, step_timeout_s=1.0) -> list:
-    return [*scene_args(MAP, SCEN, AGENTS, max_steps, 0, "sample", step_timeout_s), *STAND_IN_BRINGUP, *extra]
+def scene(*extra, max_steps=256, step_timeout_s=1.0, step_period_s=0.2) -> list:
+    """The scene of these tests; steps of ``step_period_s`` at least, so that a kill timed on the event log
+    lands while the fleet is still under way (the stand-in planner decides in a millisecond)."""
+    return [
+        *scene_args(MAP, SCEN, AGENTS, max_steps, 0, "sample", step_timeout_s),
+        *STAND_IN_BRINGUP,
+        "--step-period",
+        str(step_period_s),
+        *extra,
+    ]
 
 
 def kill_when(proc, events_path, what: str, ready, names: list[str]) -> int:
@@ -58,6 +67,14 @@ def kill_at_step(proc, events_path, step: int, names: list[str]) -> int:
 
 def deaths(summary) -> dict[str, dict]:
     return {d["process"]: d for d in summary["supervision"]["deaths"]}
+
+
+def process_events(events) -> list[tuple]:
+    """(process, what, status) of the event log's process records, in the order the sim logged them; their
+    ``seq`` must run 1, 2, ... (each once, none lost)."""
+    records = [e for e in events if e["event"] == "process"]
+    assert [e["seq"] for e in records] == list(range(1, len(records) + 1)), records
+    return [(e["process"], e["what"], e.get("status")) for e in records]
 
 
 def test_killed_planner_bridge_and_emulated_agv_are_restarted_and_the_fleet_finishes(ros_processes, tmp_path):
@@ -90,6 +107,13 @@ def test_killed_planner_bridge_and_emulated_agv_are_restarted_and_the_fleet_fini
         d = deaths(summary)[name]
         assert d["status"] == -9 and d["restarted"] and d["step"] >= 2 and d["downtime_s"] > 0, d
     assert len(summary["supervision"]["deaths"]) == 3 and summary["supervision"]["given_up"] == []
+    # The event log has them too, each exit before its restart (the last ones may come after the episode ended).
+    logged = process_events(events)
+    assert all(rec[0] in deaths(summary) and rec[1] in ("exited", "restarted") for rec in logged), logged
+    for name in ["planner_robot_1", *agv]:
+        mine = [rec for rec in logged if rec[0] == name]
+        assert mine in ([(name, "exited", -9), (name, "restarted", None)], [(name, "exited", -9)]), logged
+    assert ("planner_robot_1", "restarted", None) in logged  # long before the end: robot_1 needed it back
     # Its planner down, robot_1 had no move for a while: it stayed where it was.
     missing = [
         r
@@ -141,7 +165,7 @@ def test_a_bridge_killed_mid_move_leaves_its_robot_held_until_the_restarted_brid
         wait_until(between_cells, "robot_0 between two cells", executor=ros_executor, processes=[p], timeout=120)
         next(c for c in psutil.Process(p.pid).children() if "__node:=agv_bridge_robot_0" in c.cmdline()).kill()
 
-    args = [*scene_args(MAP, SCEN, 2, 256, 0, "sample", 1.0), "--physical", "1"]  # robot_0: 8 cells to go
+    args = [*scene_args(MAP, SCEN, 2, 256, 0, "sample", 1.0), *STAND_IN_BRINGUP, "--physical", "1"]  # 8 cells to go
     proc, _, _ = fleet_helpers.run_bringup(ros_processes, tmp_path, args, RUN_TIMEOUT_S, while_running=kill)
     summary, events, _ = checked_log(tmp_path)
     assert summary["solved"], summary
@@ -155,10 +179,12 @@ def test_a_bridge_killed_mid_move_leaves_its_robot_held_until_the_restarted_brid
 
 
 def test_a_killed_sim_resumes_from_its_event_log_and_no_step_runs_twice_or_is_lost(ros_processes, tmp_path):
+    # Steps of 0.5 s: the resumed sim runs long enough to match fleet/supervision (discovery can take a
+    # second or two on a busy machine) and log what it missed.
     proc, _, _ = fleet_helpers.run_bringup(
         ros_processes,
         tmp_path,
-        scene(),
+        scene(step_period_s=0.5),
         RUN_TIMEOUT_S,
         while_running=lambda p: kill_at_step(p, tmp_path / "events.jsonl", 3, ["sim_node"]),
     )
@@ -170,6 +196,9 @@ def test_a_killed_sim_resumes_from_its_event_log_and_no_step_runs_twice_or_is_lo
     steps = [e["step"] for e in events if e["event"] == "step"]
     assert steps == list(range(1, summary["steps"] + 1)), steps
     assert sum(e["event"] == "start" for e in events) == 2  # two runs, the second resumed
+    # The resumed sim logged its predecessor's death and its own start once each (they come to it again
+    # on a transient-local topic).
+    assert process_events(events) == [("sim_node", "exited", -9), ("sim_node", "restarted", None)]
 
 
 def test_a_child_out_of_restarts_is_given_up_on_and_the_scene_goes_on(ros_processes, tmp_path):
@@ -177,7 +206,16 @@ def test_a_child_out_of_restarts_is_given_up_on_and_the_scene_goes_on(ros_proces
     proc, summary, _ = fleet_helpers.run_bringup(
         ros_processes,
         tmp_path,
-        scene("--max-restarts", "0", max_steps=40, step_timeout_s=0.3),
+        # Steps of 0.3 s at least: robot_1 is 7 steps from its goal, and its planner must die on the way.
+        scene(
+            "--max-restarts",
+            "0",
+            "--rrd",
+            str(tmp_path / "run.rrd"),
+            max_steps=40,
+            step_timeout_s=0.3,
+            step_period_s=0.3,
+        ),
         RUN_TIMEOUT_S,
         while_running=lambda p: killed.append(kill_at_step(p, tmp_path / "events.jsonl", 2, ["planner_robot_1"])),
     )
@@ -194,6 +232,17 @@ def test_a_child_out_of_restarts_is_given_up_on_and_the_scene_goes_on(ros_proces
     after = [r for k, r in records if k > last_move]
     assert killed and len(after) >= 10, records
     assert all(r["move"] == "missing" and r["from"] == r["to"] for r in after), records
+    assert process_events(events) == [("planner_robot_1", "exited", -9), ("planner_robot_1", "given_up", None)]
+    # The Rerun view marks both, on the step the supervision saw them.
+    lines = read_rrd(tmp_path / "run.rrd", "/fleet/supervision", index="log_time")
+    step = deaths(summary)["planner_robot_1"]["step"]
+    assert [t[0] for t in lines["TextLog:text"]] == [
+        f"planner_robot_1 exited with status -9 at step {step}",
+        f"planner_robot_1 given up on at step {step}: it stays down",
+    ]
+    assert [
+        v[0] for v in read_rrd(tmp_path / "run.rrd", "/metrics/processes_down", index="log_time")["Scalars:scalars"]
+    ] == [1, 1]
 
 
 def test_no_respawn_stops_the_scene_when_a_planner_dies(ros_processes, tmp_path):

@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/GridMove.msg"
   "msg/FleetMoves.msg"
   "msg/FleetRescue.msg"
+  "msg/ProcessEvent.msg"
   "srv/AddRobot.srv"
   "srv/RemoveRobot.srv"
   "srv/SetGoal.srv"

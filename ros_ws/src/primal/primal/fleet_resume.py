@@ -87,3 +87,24 @@ def map_at_end(path) -> tuple[str, int, np.ndarray] | None:
         except (KeyError, TypeError, ValueError):
             raise InputError(f"{path}:{lineno}", "malformed map event") from None
     return last
+
+
+def last_process_seq(path) -> int:
+    """The largest ``seq`` of the log's process events (fleet_bringup's supervision, see
+    :meth:`primal.fleet.FleetSim.log_process_event`), 0 if none: a restarted sim logs only later ones."""
+    path = os.fspath(path)
+    with open(path, encoding="utf-8") as f:
+        lines = f.read().splitlines()
+    last = 0
+    for lineno, text in enumerate(lines, start=1):
+        if '"event":"process"' not in text:
+            continue
+        try:
+            last = max(last, int(json.loads(text)["seq"]))
+        except json.JSONDecodeError:
+            if lineno == len(lines):
+                break  # cut short when the sim died, as in fleet_at_end
+            raise InputError(f"{path}:{lineno}", "not JSON") from None
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"{path}:{lineno}", "malformed process event") from None
+    return last

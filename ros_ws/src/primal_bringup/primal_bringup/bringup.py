@@ -561,7 +561,8 @@ def main(argv=None) -> int:
             return cmd
 
         policy = None if args.no_respawn else RespawnPolicy(args.respawn_delay, args.max_restarts, args.restart_window)
-        sup = Supervisor(policy, spawn, tail, say, restart_command)
+        scene = _SceneClient(joins)
+        sup = Supervisor(policy, spawn, tail, say, restart_command, scene.report)
         # fleet_viz is not supervised: a restarted recorder would start its recording over.
         viz = {"fleet_viz": spawn([viz_exe, "--rrd", os.path.abspath(args.rrd)])} if viz_exe else {}
 
@@ -580,17 +581,15 @@ def main(argv=None) -> int:
             + (" and the rescue planner" if args.rescue else "")
             + (f"; {args.physical} of them physical (emulated_agv + agv_bridge)" if args.physical else "")
         )
-        joiner = _Joiner(joins) if joins else None
-
         sim_status = None
         while sim_status is None:
-            if joiner is not None:
-                for rid in joiner.poll():
-                    sup.start(f"planner_{rid}", command(join_exe, f"planner_{rid}", f"robot_id:={rid}"))
-                    say(f"{rid} joined the fleet at step {joiner.step}; started its planner")
+            for rid in scene.poll():
+                sup.start(f"planner_{rid}", command(join_exe, f"planner_{rid}", f"robot_id:={rid}"))
+                say(f"{rid} joined the fleet at step {scene.step}; started its planner")
             if stop_signal:
                 say("interrupted: stopping the scene")
                 _stop(every_child(), first_wait_s=1.0)
+                scene.close()
                 return 130
             for death in sup.poll():
                 name, status = death["process"], death["status"]
@@ -625,10 +624,7 @@ def main(argv=None) -> int:
                         _stop(every_child())
                         return 1
                     say(f"warning: {given_up}; the scene goes on without it")
-            if joiner is None:
-                time.sleep(POLL_S)
-        if joiner is not None:
-            joiner.close()
+        scene.close()
         if viz_exe:
             time.sleep(1.0)  # the last state on its way to the recorder
         _stop(every_child())
@@ -664,24 +660,32 @@ def main(argv=None) -> int:
         return 0
 
 
-class _Joiner:
-    """Adds the ``--join`` robots through ``fleet/add_robot`` when the fleet state reaches their step, and
-    appends their further goals through ``fleet/append_goals``."""
+class _SceneClient:
+    """fleet_bringup's own node: adds the ``--join`` robots through ``fleet/add_robot`` when the fleet state
+    reaches their step, appends their further goals through ``fleet/append_goals``, and publishes every
+    process exit and restart on ``fleet/supervision`` (the sim logs them, the viewer marks them)."""
 
     def __init__(self, joins):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
-        from primal_msgs.msg import FleetState
+        from primal_msgs.msg import FleetState, ProcessEvent
         from primal_msgs.srv import AddRobot, AppendGoals
-        from primal_ros.interface import ADD_ROBOT_SERVICE, APPEND_GOALS_SERVICE, STATE_QOS, STATE_TOPIC
+        from primal_ros.interface import (
+            ADD_ROBOT_SERVICE,
+            APPEND_GOALS_SERVICE,
+            STATE_QOS,
+            STATE_TOPIC,
+            SUPERVISION_QOS,
+            SUPERVISION_TOPIC,
+        )
 
         self._rclpy = rclpy
         self.context = rclpy.context.Context()
         # No rclpy signal handlers: fleet_bringup's own stop the scene.
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node("fleet_bringup_joiner", context=self.context)
+        self.node = rclpy.create_node("fleet_bringup", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.todo = list(joins)
@@ -692,7 +696,16 @@ class _Joiner:
         self._append_request = AppendGoals.Request
         self.client = self.node.create_client(AddRobot, ADD_ROBOT_SERVICE)
         self.append_client = self.node.create_client(AppendGoals, APPEND_GOALS_SERVICE)
-        self.node.create_subscription(FleetState, STATE_TOPIC, self._on_state, STATE_QOS)
+        if joins:  # a 1024-robot state costs a reader a few ms a step: read only when needed
+            self.node.create_subscription(FleetState, STATE_TOPIC, self._on_state, STATE_QOS)
+        self.supervision = self.node.create_publisher(ProcessEvent, SUPERVISION_TOPIC, SUPERVISION_QOS)
+        self._seq = 0
+
+    def report(self, event: str, record: dict) -> None:
+        from primal_ros.interface import process_event_msg
+
+        self._seq += 1
+        self.supervision.publish(process_event_msg(self._seq, event, record, self.node.get_clock().now().to_msg()))
 
     def _on_state(self, msg) -> None:
         self.step = max(self.step, int(msg.step))

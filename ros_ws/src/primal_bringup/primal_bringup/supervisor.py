@@ -83,8 +83,12 @@ class Supervisor:
         tail: EventLogTail,
         log: Callable[[str], None],
         restart_command: Callable[[str, list[str]], list[str]] = lambda name, cmd: cmd,
+        notify: Callable[[str, dict], None] = lambda event, record: None,
     ):
+        """``notify(event, record)`` hears each "exited", "restarted" and "given_up" as it happens (the
+        record as :attr:`records` keeps it)."""
         self.policy = policy
+        self._notify = notify
         self._spawn = spawn
         self._tail = tail
         self._log = log
@@ -113,6 +117,7 @@ class Supervisor:
                 c.restarts.append(now)
                 c.down.update(downtime_s=round(now - self._t0 - c.down["at_s"], 3), restarted=True)
                 self._log(f"restarted {name} ({c.down['downtime_s']:g} s down)")
+                self._notify("restarted", c.down)
                 c.restart_at = c.down = None
             elif c.down is None and not c.given_up and c.proc.poll() is not None:
                 self._tail.poll()
@@ -126,6 +131,7 @@ class Supervisor:
                 }
                 if not (c.finishes and c.proc.returncode == 0):
                     self.records.append(c.down)
+                    self._notify("exited", c.down)
                 exited.append(c.down)
         return exited
 
@@ -138,6 +144,8 @@ class Supervisor:
         if self.policy is None or recent >= self.policy.max_restarts:
             c.given_up = True
             self.given_up.append(name)
+            if c.down is not None:
+                self._notify("given_up", c.down)
             return 0
         c.restart_at = now + self.policy.delay_s
         return recent + 1

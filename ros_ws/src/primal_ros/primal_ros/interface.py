@@ -13,6 +13,8 @@ namespace, and remaps apply:
 - ``<robot_id>/command`` (GridMove, sim -> bridge), ``<robot_id>/report`` (RobotState, bridge -> sim):
   physical robots, same QoS.
 - ``fleet/rescue`` (primal_msgs/FleetRescue, rescue planner -> sim): reliable, volatile, depth 10.
+- ``fleet/supervision`` (primal_msgs/ProcessEvent, fleet_bringup -> sim and viewer): reliable, transient
+  local, depth 100, so a restarted sim or a late viewer still gets what happened before it.
 - services ``fleet/add_robot``, ``fleet/remove_robot``, ``fleet/set_goal``, ``fleet/load_map``, and
   ``fleet/get_map`` (nav_msgs/GetMap, as Nav2's map_server serves it): the map again, for a planner that
   missed the latched one.
@@ -27,6 +29,7 @@ import numpy as np
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from primal.errors import InputError
 from primal.fleet import RobotKind, RobotStatus, RobotView
 from primal.grid import NUM_ACTIONS, Cell
 from primal.occupancy import grid_from_occupancy, occupancy_values
@@ -35,6 +38,7 @@ MAP_TOPIC = "map"
 STATE_TOPIC = "fleet/state"
 MOVES_TOPIC = "fleet/moves"
 RESCUE_TOPIC = "fleet/rescue"
+SUPERVISION_TOPIC = "fleet/supervision"
 ADD_ROBOT_SERVICE = "fleet/add_robot"
 REMOVE_ROBOT_SERVICE = "fleet/remove_robot"
 SET_GOAL_SERVICE = "fleet/set_goal"
@@ -56,6 +60,13 @@ STATE_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 MOVE_QOS = STATE_QOS
+SUPERVISION_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+PROCESS_EVENTS = ("exited", "restarted", "given_up")
 # No QoS-event handlers on the per-robot move topics: each one is an entity the executor adds to its
 # wait set on every wake-up, and with 1024 robots that cost most of a step (measured).
 MOVE_PUB_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
@@ -98,8 +109,6 @@ def grid_to_map_msg(grid: np.ndarray, resolution: float = 1.0, origin=(0.0, 0.0,
 
 def map_msg_to_grid(msg) -> np.ndarray:
     """The bool grid of an OccupancyGrid (only cells known free, value 0, are free); InputError if malformed."""
-    from primal.errors import InputError
-
     resolution = float(msg.info.resolution)
     if not (math.isfinite(resolution) and resolution > 0):
         raise InputError("map", f"resolution {resolution} must be a positive number")
@@ -348,3 +357,34 @@ def run_node(make_node, name: str, args=None) -> int:
             executor.shutdown()
         rclpy.try_shutdown()
     return rc
+
+
+def process_event_msg(seq: int, event: str, record: dict, stamp=None):
+    """A primal_msgs/ProcessEvent of one of the supervisor's records (``process``, ``status``, ``step``,
+    ``downtime_s``: :class:`primal_bringup.supervisor.Supervisor`)."""
+    from primal_msgs.msg import ProcessEvent
+
+    msg = ProcessEvent()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.seq = int(seq)
+    msg.process = str(record["process"])
+    msg.event = event
+    msg.status = int(record["status"]) if event == "exited" else 0
+    msg.step = -1 if record["step"] is None else int(record["step"])
+    msg.downtime_s = float(record["downtime_s"] or 0.0) if event == "restarted" else 0.0
+    return msg
+
+
+def process_event(msg) -> dict:
+    """The event-log record of a primal_msgs/ProcessEvent (InputError when its ``event`` is unknown)."""
+    if msg.event not in PROCESS_EVENTS:
+        raise InputError(
+            f"fleet/supervision seq {msg.seq}", f"event must be one of {', '.join(PROCESS_EVENTS)}, got {msg.event!r}"
+        )
+    record = {"seq": int(msg.seq), "process": msg.process, "what": msg.event, "at_step": int(msg.step)}
+    if msg.event == "exited":
+        record["status"] = int(msg.status)
+    elif msg.event == "restarted":
+        record["downtime_s"] = round(float(msg.downtime_s), 3)
+    return record

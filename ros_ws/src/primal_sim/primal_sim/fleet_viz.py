@@ -1,6 +1,7 @@
 """``fleet_viz``: the fleet in Rerun, a ROS adapter over :class:`primal_sim.rerun_log.FleetRecorder`.
 
-Subscribes to ``map`` (reliable, transient local), ``fleet/state``, ``fleet/rescue``
+Subscribes to ``map`` (reliable, transient local), ``fleet/state``, ``fleet/supervision`` (a line at
+``/fleet/supervision`` for each process exit and restart fleet_bringup saw), ``fleet/rescue``
 (a text line at ``/fleet/rescue`` per start or end of a rescue, learnt from the
 fleet states, with the claim's details when it came: see
 :class:`primal_sim.rerun_log.RescueLines`), ``fleet/moves`` and every robot's
@@ -29,7 +30,7 @@ from rclpy.parameter import Parameter
 
 from primal.errors import InputError
 from primal.fleet import RESCUE, RobotView
-from primal_msgs.msg import FleetMoves, FleetRescue, FleetState, GridMove
+from primal_msgs.msg import FleetMoves, FleetRescue, FleetState, GridMove, ProcessEvent
 from primal_ros.interface import (
     MAP_QOS,
     MAP_TOPIC,
@@ -38,8 +39,11 @@ from primal_ros.interface import (
     RESCUE_TOPIC,
     STATE_QOS,
     STATE_TOPIC,
+    SUPERVISION_QOS,
+    SUPERVISION_TOPIC,
     fleet_moves,
     move_topic,
+    process_event,
     received_map,
     received_robots,
     run_node,
@@ -85,6 +89,8 @@ class FleetVizNode(Node):
         self.create_subscription(FleetState, STATE_TOPIC, self.on_state, STATE_QOS)
         self.create_subscription(FleetRescue, RESCUE_TOPIC, self.on_rescue, STATE_QOS)
         self.create_subscription(FleetMoves, MOVES_TOPIC, self.on_moves, MOVE_QOS)
+        self.create_subscription(ProcessEvent, SUPERVISION_TOPIC, self.on_process_event, SUPERVISION_QOS)
+        self._process_seq = 0
 
     def _stamp(self, header) -> int:
         # Unstamped messages get the time they arrived, so latency and ros_time still mean something.
@@ -145,6 +151,17 @@ class FleetVizNode(Node):
                 self._stamp(msg.header),
             )
         )
+
+    def on_process_event(self, msg: ProcessEvent) -> None:
+        if msg.seq <= self._process_seq:
+            return
+        try:
+            record = process_event(msg)
+        except InputError as e:
+            self.get_logger().warning(str(e))
+            return
+        self._process_seq = int(msg.seq)
+        self.recorder.log_process_event(max(record["at_step"], 0), record, self._stamp(msg.header))
 
     def on_move(self, topic_robot_id: str, msg: GridMove) -> None:
         if msg.robot_id != topic_robot_id:

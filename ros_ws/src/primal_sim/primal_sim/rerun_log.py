@@ -112,6 +112,9 @@ def default_blueprint(map_size: tuple[int, int] | None = None) -> rrb.Blueprint:
                 rrb.TimeSeriesView(
                     origin="/metrics", contents=["/metrics/goals_reached", "/metrics/throughput"], name="Lifelong"
                 ),
+                rrb.TextLogView(
+                    origin="/fleet", contents=["/fleet/rescue", "/fleet/supervision"], name="Rescues and restarts"
+                ),
             ),
             column_shares=[3, 2],
         ),
@@ -174,6 +177,7 @@ class FleetRecorder:
         self._cells: dict[int, dict[str, Cell]] = {}  # step -> robot id -> cell
         self._trails: dict[str, deque[Cell]] = {}
         self._fov_drawn: set[str] = set()
+        self._down: set[str] = set()  # processes the supervision saw exit and not come back
         self._closed = False
 
     # --- static ------------------------------------------------------------------
@@ -408,6 +412,24 @@ class FleetRecorder:
         """A line at ``/fleet/rescue/detail``: what a rescue claim says that no ``/fleet/rescue`` line could."""
         self._set_time(step, stamp)
         self.rec.log("/fleet/rescue/detail", rr.TextLog(text, level=rr.TextLogLevel.DEBUG))
+
+    def log_process_event(self, step: int, record: dict, stamp: int | None = None) -> None:
+        """A process of the scene that exited, came back or was given up on (fleet_bringup's supervision;
+        ``record`` as :func:`primal_ros.interface.process_event` reads it): a line at ``/fleet/supervision``
+        on ``step``, and the count of processes down at ``/metrics/processes_down``."""
+        self._set_time(step, stamp)
+        name, what = record["process"], record["what"]
+        if what == "exited":
+            self._down.add(name)
+            text = f"{name} exited with status {record['status']} at step {step}"
+        elif what == "restarted":
+            self._down.discard(name)
+            text = f"{name} restarted at step {step} ({record['downtime_s']:g} s down)"
+        else:
+            text = f"{name} given up on at step {step}: it stays down"
+        level = rr.TextLogLevel.INFO if what == "restarted" else rr.TextLogLevel.WARN
+        self.rec.log("/fleet/supervision", rr.TextLog(text, level=level))
+        self.log_metrics(step, stamp, processes_down=len(self._down))
 
     def log_metrics(self, step: int, stamp: int | None = None, **scalars: float | None) -> None:
         """Scalars at ``/metrics/<name>`` on ``step``; a None value is left out."""

@@ -70,11 +70,11 @@ from primal.fleet import (
     robots_from_scen,
     scen_robot_ids,
 )
-from primal.fleet_resume import fleet_at_end, map_at_end
+from primal.fleet_resume import fleet_at_end, last_process_seq, map_at_end
 from primal.lifelong.tasks import DEFAULT_DRAWN_STEPS, DrawnGoals, GoalSequences, read_tasks
 from primal.occupancy import load_map
 from primal.step_clock import StepClock, Tick
-from primal_msgs.msg import FleetMoves, FleetRescue, FleetState, GridMove, RobotState
+from primal_msgs.msg import FleetMoves, FleetRescue, FleetState, GridMove, ProcessEvent, RobotState
 from primal_msgs.srv import AddRobot, AppendGoals, LoadMap, RemoveRobot, SetGoal
 from primal_ros.interface import (
     ADD_ROBOT_SERVICE,
@@ -91,12 +91,15 @@ from primal_ros.interface import (
     SET_GOAL_SERVICE,
     STATE_QOS,
     STATE_TOPIC,
+    SUPERVISION_QOS,
+    SUPERVISION_TOPIC,
     cell_of,
     command_topic,
     fleet_moves,
     fleet_state_msg,
     grid_to_map_msg,
     move_topic,
+    process_event,
     report_topic,
     run_node,
 )
@@ -186,6 +189,8 @@ class SimNode(Node):
             if p["event_log_path"]
             else None
         )
+        # The supervision's process events come again to a restarted sim (transient local): each is logged once.
+        self._process_seq = last_process_seq(p["resume_from"]) if resuming_own_log else 0
 
         self.finished = Future()
         self.done_reason: str | None = None
@@ -203,6 +208,7 @@ class SimNode(Node):
         self.create_service(AddRobot, ADD_ROBOT_SERVICE, self.on_add_robot)
         self.create_subscription(FleetRescue, RESCUE_TOPIC, self.on_rescue, STATE_QOS)
         self.create_subscription(FleetMoves, MOVES_TOPIC, self.on_moves, MOVE_QOS)
+        self.create_subscription(ProcessEvent, SUPERVISION_TOPIC, self.on_process_event, SUPERVISION_QOS)
         self.create_service(RemoveRobot, REMOVE_ROBOT_SERVICE, self.on_remove_robot)
         self.create_service(SetGoal, SET_GOAL_SERVICE, self.on_set_goal)
         self.create_service(LoadMap, LOAD_MAP_SERVICE, self.on_load_map)
@@ -419,6 +425,19 @@ class SimNode(Node):
         accepted = [self._submit(rid, msg.step, action, msg.source, None, probs) for rid, action, probs in entries]
         if any(accepted):
             self._moves_arrived(msg.source)
+
+    def on_process_event(self, msg: ProcessEvent) -> None:
+        """fleet_bringup saw a process exit, come back or be given up on: into the event log."""
+        if self.done_reason is not None or msg.seq <= self._process_seq:
+            return
+        try:
+            record = process_event(msg)
+        except InputError as e:
+            self.get_logger().warning(str(e))
+            return
+        self._process_seq = int(msg.seq)
+        self.sim.log_process_event(record)
+        self._flush_events()
 
     def _submit(self, robot_id, step, action, source, topic_robot_id, probabilities) -> bool:
         try:

@@ -765,6 +765,11 @@ class FleetSim:
         order they joined."""
         return [self.robots[rid] for rid in self._ids if self.robots[rid].since_step <= self.step]
 
+    def log_process_event(self, record: dict) -> None:
+        """A process of the scene that exited or came back (fleet_bringup's supervision), for the event log at
+        the current step: ``{"event": "process", "step", **record}``; nothing in the fleet changes."""
+        self._events.append({"event": "process", "step": self.step, **record})
+
     def pop_events(self) -> list[dict]:
         """Events since the last call (start, step, add/remove/set_goal, rejected moves), oldest first."""
         events, self._events = self._events, []
