@@ -131,7 +131,8 @@ class FleetDecider:
 
         ids, cells, goals = read_entries(self.grid, robots, warnings)
 
-        mine = [i for i, rid in enumerate(ids) if controlled is None or rid in controlled]
+        wanted = None if controlled is None else set(controlled)  # a list's `in` made this 12 ms at 1024 robots
+        mine = [i for i, rid in enumerate(ids) if wanted is None or rid in wanted]
         keys = [ids[i] for i in mine]
         present = set(keys)
         gone = [rid for rid in self._goals if rid not in present]
@@ -193,7 +194,8 @@ class DistanceDecider:
             return [], warnings
         self.last_step = step
         ids, cells, goals = read_entries(self.grid, robots, warnings)
-        mine = [i for i, rid in enumerate(ids) if controlled is None or rid in controlled]
+        wanted = None if controlled is None else set(controlled)
+        mine = [i for i, rid in enumerate(ids) if wanted is None or rid in wanted]
         if not mine:
             return [], warnings
         h, w = self.grid.shape
