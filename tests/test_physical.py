@@ -7,7 +7,7 @@ import pytest
 
 from primal.fleet import FleetSim, RobotKind, RobotStatus
 from primal.grid import EAST, NORTH, STAY, WEST
-from primal.physical import SNAP_LOST, SNAP_OFF_GRID, SNAP_OK, MoveTracker, cell_centre, snap_pose
+from primal.physical import SNAP_LOST, SNAP_OFF_GRID, SNAP_OK, SNAP_STALE, MoveTracker, Snap, cell_centre, snap_pose
 
 # 4 wide, 3 high, 0.5 m cells, origin (-1, 2); cell (2, 1) is an obstacle.
 GRID = np.zeros((3, 4), dtype=bool)
@@ -69,6 +69,23 @@ def test_a_move_not_done_in_time_is_stalled_and_the_robot_held_where_it_was():
     # Held: no more commands, even once the pose is fine again.
     assert t.command(step=4, action=NORTH, now=3.0) is None
     assert t.update(start, now=3.0) == t.STALLED and t.confirmed == (0, 0)
+
+
+@pytest.mark.parametrize("back_on", [(0, 0), (0, 1)], ids=["its-cell", "the-target"])
+def test_a_stalled_robot_whose_pose_went_silent_and_comes_back_on_a_cell_of_the_move_is_ready(back_on):
+    """Its computer restarted mid-move: the pose went stale, the move stalled, and the robot reports again on
+    the cell it left or the one it was going to."""
+    t = MoveTracker(timeout_s=2.0)
+    start = snap_pose(*cell_centre((0, 0), RES, ORIGIN), GRID, RES, ORIGIN)
+    t.update(start, now=0.0)
+    t.command(step=3, action=NORTH, now=0.0)
+    assert t.update(Snap(SNAP_STALE, None, "no pose"), now=1.0) == t.MOVING
+    assert t.update(Snap(SNAP_STALE, None, "no pose"), now=2.5) == t.STALLED
+    elsewhere = snap_pose(*cell_centre((2, 0), RES, ORIGIN), GRID, RES, ORIGIN)
+    assert t.update(elsewhere, now=3.0) == t.STALLED  # not a cell of the move: still held
+    back = snap_pose(*cell_centre(back_on, RES, ORIGIN), GRID, RES, ORIGIN)
+    assert t.update(back, now=3.5) == t.IDLE and t.confirmed == back_on and t.step == 3
+    assert t.command(step=4, action=EAST, now=4.0) is not None
 
 
 def _sim():

@@ -178,6 +178,34 @@ def test_a_bridge_killed_mid_move_leaves_its_robot_held_until_the_restarted_brid
     assert "robot_0: its bridge reports it on" in proc.stdout() + proc.stderr()
 
 
+def test_an_agv_killed_mid_move_while_its_bridge_lives_is_held_stalled_and_released_once_it_is_back(
+    ros_node, ros_executor, ros_processes, tmp_path
+):
+    """robot_0's emulated AGV dies between two cells; its bridge lives on: the move stalls (the pose went
+    silent), the sim holds robot_0 stalled on the cell it left, the restarted AGV comes back on that cell,
+    the bridge takes it back and the sim releases it; the fleet finishes."""
+    from geometry_msgs.msg import PoseStamped
+
+    poses = []
+    ros_node.create_subscription(PoseStamped, "robot_0/pose", lambda m: poses.append(m.pose.position), 10)
+
+    def between_cells() -> bool:
+        return bool(poses) and max(abs(v % 1.0 - 0.5) for v in (poses[-1].x, poses[-1].y)) > 0.3
+
+    def kill(p):
+        wait_until(between_cells, "robot_0 between two cells", executor=ros_executor, processes=[p], timeout=120)
+        next(c for c in psutil.Process(p.pid).children() if "__node:=emulated_agv_robot_0" in c.cmdline()).kill()
+
+    args = [*scene_args(MAP, SCEN, 2, 256, 0, "sample", 1.0), *STAND_IN_BRINGUP, "--physical", "1"]
+    proc, _, _ = fleet_helpers.run_bringup(ros_processes, tmp_path, args, RUN_TIMEOUT_S, while_running=kill)
+    summary, events, _ = checked_log(tmp_path)
+    assert summary["solved"], summary
+    assert list(deaths(summary)) == ["emulated_agv_robot_0"] and deaths(summary)["emulated_agv_robot_0"]["restarted"]
+    marks = [e for e in events if e["event"] in ("hold", "release", "relocate") and e["robot_id"] == "robot_0"]
+    stalled = [e for e in marks if e["event"] == "hold" and e["status"] == "stalled"]
+    assert stalled and marks[-1]["event"] == "release", marks
+
+
 def test_a_killed_sim_resumes_from_its_event_log_and_no_step_runs_twice_or_is_lost(ros_processes, tmp_path):
     # Steps of 0.5 s: the resumed sim runs long enough to match fleet/supervision (discovery can take a
     # second or two on a busy machine) and log what it missed.

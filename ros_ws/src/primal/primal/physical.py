@@ -63,8 +63,10 @@ class MoveTracker:
     ``command(step, action, now)`` starts a move from the confirmed cell;
     ``update(snap, now)`` confirms it when the pose snaps onto the target
     cell, and declares it stalled when ``timeout_s`` passes first: the robot
-    then stays at its last confirmed cell (never moved on the grid) until a
-    pose snaps onto that cell or the target again.
+    then stays at its last confirmed cell (never moved on the grid) and takes
+    no more moves: a robot that is blocked or broken needs a person.  One whose
+    pose went silent during the move and comes back on that cell or the target
+    (its computer restarted) is ready again, on the cell it came back on.
     """
 
     IDLE, MOVING, STALLED = "idle", "moving", "stalled"
@@ -77,6 +79,8 @@ class MoveTracker:
         self.command_step = 0  # fleet step of the move under way
         self.deadline = math.inf
         self.state = self.IDLE
+        self.silent = False  # the pose went stale during the move under way or its stall
+        self._stalled_target: Cell | None = None
 
     def command(self, step: int, action: int, now: float) -> Cell | None:
         """Start the move for fleet ``step``; returns the target cell (None: nothing to do)."""
@@ -87,16 +91,23 @@ class MoveTracker:
         self.command_step = int(step)
         self.deadline = now + self.timeout_s
         self.state = self.MOVING
+        self.silent = False
         return self.target
 
     def update(self, snap: Snap, now: float) -> str:
         """Feed a pose (or its absence); returns the state."""
+        if self.state in (self.MOVING, self.STALLED) and snap.status == SNAP_STALE:
+            self.silent = True
         if self.state == self.MOVING:
             if snap.status == SNAP_OK and snap.cell == self.target:
                 self.confirmed, self.target = snap.cell, None
                 self.step, self.state = self.command_step, self.IDLE
             elif now > self.deadline:
+                self._stalled_target = self.target
                 self.target, self.step, self.state = None, self.command_step, self.STALLED
+        elif self.state == self.STALLED:
+            if self.silent and snap.status == SNAP_OK and snap.cell in (self.confirmed, self._stalled_target):
+                self.confirmed, self.state, self.silent = snap.cell, self.IDLE, False
         elif snap.status == SNAP_OK and self.confirmed is None:
             self.confirmed = snap.cell
         return self.state
