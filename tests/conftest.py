@@ -143,3 +143,16 @@ def ros_processes(ros_domain_id, tmp_path):
         yield procs
     finally:
         procs.stop_all()
+
+
+@pytest.fixture(scope="session")
+def local_ray():
+    """One local Ray runtime (2 CPUs) for the tests that spread work over Ray workers: started on first use,
+    shut down when the session ends (starting one costs seconds)."""
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        yield ray
+    finally:
+        ray.shutdown()

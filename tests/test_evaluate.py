@@ -117,3 +117,27 @@ def test_the_shielded_policy_and_plain_pibt_run_in_the_study_with_valid_plans(tm
         assert all(r["solved"] for r in runs), (name, runs)
     with pytest.raises(InputError, match="unknown planner.*primal\\+shield"):
         PlannerSpec("shield", str(model), {}, 0)
+
+
+@pytest.mark.slow
+def test_eval_on_two_ray_workers_gives_the_single_process_results(tmp_path, local_ray, capsys):
+    """`primal eval --workers 2` on the session's local Ray: the same document as one process (the same
+    instances and, for every planner, the same runs), but for the runtimes."""
+    from primal.cli import main
+
+    args = ["eval", "--cells", "10:0.3:4,8", "--planners", "primal,primal-sample,pibt,lacam", "--instances", "5"]
+    args += ["--seed", "3", "--no-progress"]
+    assert main([*args, "--out", str(tmp_path / "one.json")]) == 0
+    assert main([*args, "--out", str(tmp_path / "two.json"), "--workers", "2"]) == 0
+    assert local_ray.is_initialized()  # the session's runtime, neither replaced nor stopped
+
+    def without_runtimes(path):
+        doc = json.loads(path.read_text())
+        rows = [{k: v for k, v in r.items() if k != "median_runtime_s"} for r in doc.pop("results")]
+        return doc, rows
+
+    one, two = without_runtimes(tmp_path / "one.json"), without_runtimes(tmp_path / "two.json")
+    assert len(one[1]) == 8 and one == two
+    capsys.readouterr()
+    assert main([*args, "--out", str(tmp_path / "x.json"), "--ray-address", "127.0.0.1:1"]) == 2
+    assert capsys.readouterr().err.strip() == "--ray-address: needs --workers N"

@@ -198,12 +198,17 @@ def run_study(
     resume: bool = False,
     progress: bool = True,
     skip_after_failures: bool = True,
+    workers: int = 0,
+    ray_address: str | None = None,
 ) -> dict:
     """Run every planner on every cell; returns (and writes) the results document.
 
     With ``skip_after_failures``, a planner that solved nothing in a cell is
     not run on larger teams of the same side and density (recorded as 0%),
     as a study of this size would otherwise spend days on timeouts.
+    ``workers`` > 0 runs a cell's instances on that many Ray workers
+    (:mod:`primal.workers`; a local Ray, or the cluster at ``ray_address``):
+    the same document, but for the runtimes.
     """
     from tqdm import tqdm
 
@@ -214,31 +219,41 @@ def run_study(
         doc = json.loads(out.read_text())
     done = {(r["cell"], r["planner"]) for r in doc["results"]}
     specs = [PlannerSpec(p, model, limits, seed) for p in planners]
-    dead: set[tuple[str, int, float]] = set()
     todo = [(c, s) for c in cells for s in specs if (c.key, s.name) not in done]
     bar = tqdm(total=len(todo) * instances, desc="eval", unit="run", disable=not progress, dynamic_ncols=True)
-    for cell in cells:
-        insts = None
-        for spec in specs:
-            if (cell.key, spec.name) in done:
-                continue
-            if skip_after_failures and (spec.name, cell.size, cell.density) in dead:
-                row = summarise(cell, spec.name, [])
-                row["skipped"] = "solved none of a smaller team"
-                bar.update(instances)
-            else:
-                insts = insts or cell_instances(cell, instances, seed)
-                runs = []
-                for k, inst in enumerate(insts):
-                    runs.append(spec.run(inst, k))
-                    bar.update(1)
-                    bar.set_postfix(cell=cell.key, planner=spec.name)
-                row = summarise(cell, spec.name, runs)
-                if row["success"] == 0.0:
-                    dead.add((spec.name, cell.size, cell.density))
-            doc["results"].append(row)
-            with write_atomic(out) as tmp:
-                tmp.write_text(json.dumps(doc, indent=1))
+    pool = None
+    if workers and todo:
+        from .workers import EvalPool
+
+        pool = EvalPool(workers, ray_address, model, limits, seed)
+    dead: set[tuple[str, int, float]] = set()
+    try:
+        for cell in cells:
+            insts = None
+            for spec in specs:
+                if (cell.key, spec.name) in done:
+                    continue
+                if skip_after_failures and (spec.name, cell.size, cell.density) in dead:
+                    row = summarise(cell, spec.name, [])
+                    row["skipped"] = "solved none of a smaller team"
+                    bar.update(instances)
+                else:
+                    insts = insts or cell_instances(cell, instances, seed)
+                    results = pool.run(spec.name, insts) if pool else (spec.run(i, k) for k, i in enumerate(insts))
+                    runs = []
+                    for result in results:
+                        runs.append(result)
+                        bar.update(1)
+                        bar.set_postfix(cell=cell.key, planner=spec.name)
+                    row = summarise(cell, spec.name, runs)
+                    if row["success"] == 0.0:
+                        dead.add((spec.name, cell.size, cell.density))
+                doc["results"].append(row)
+                with write_atomic(out) as tmp:
+                    tmp.write_text(json.dumps(doc, indent=1))
+    finally:
+        if pool is not None:
+            pool.close()
     bar.close()
     return doc
 
@@ -340,12 +355,30 @@ def add_arguments(p) -> None:
     p.add_argument("--out", default="eval.json", help="results JSON (rewritten after every cell)")
     p.add_argument("--plot", help="PNG of success against team size, with the paper's numbers")
     p.add_argument("--resume", action="store_true", help="skip cells already in --out")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run each cell's instances on N Ray workers (default 0: in this process, without Ray); "
+        "the same results, but for the runtimes",
+    )
+    p.add_argument(
+        "--ray-address",
+        metavar="ADDRESS",
+        help="with --workers: the Ray cluster to use (HOST:PORT, as `ray start --head` prints; "
+        "default: a local Ray with N CPUs, stopped at the end)",
+    )
     p.add_argument("--no-progress", action="store_true")
 
 
 def run(args) -> int:
     if args.instances < 1:
         raise InputError("--instances", "must be at least 1")
+    if args.workers < 0:
+        raise InputError("--workers", f"must be >= 0, got {args.workers}")
+    if args.ray_address and not args.workers:
+        raise InputError("--ray-address", "needs --workers N")
     cells = parse_cells(args.cells)
     doc = run_study(
         cells,
@@ -362,6 +395,8 @@ def run(args) -> int:
         },
         resume=args.resume,
         progress=not args.no_progress,
+        workers=args.workers,
+        ray_address=args.ray_address,
     )
     print_table(doc)
     if args.plot:
