@@ -329,3 +329,67 @@ def test_a_dagger_demonstration_starts_where_the_shielded_policy_left_the_team(l
     goals = [tuple(c) for c in demo.goals.tolist()]
     validate_plan(demo.grid, starts, goals, [[tuple(c) for c in demo.paths[:, i].tolist()] for i in range(10)])
     assert len(set(goals)) == 10
+
+
+@pytest.mark.slow
+def test_ray_workers_make_the_same_demonstrations_whatever_their_count(local_ray, tmp_path):
+    from primal.workers import RayDemoStream
+
+    dist = TrainingDistribution(sizes=(10,), size_weights=(1.0,), num_agents=4)
+
+    def first(workers: int, count: int = 5) -> list:
+        stream = RayDemoStream(
+            workers, None, 7, dist, 2.0, 2.0, 64, out_dir=str(tmp_path / f"w{workers}"), shard_size=2
+        )
+        try:
+            demos = []
+            while len(demos) < count:
+                d = stream.get(timeout=60.0)
+                assert d is not None, "no demonstration in 60 s"
+                demos.append(d)
+        finally:
+            stream.close()
+        return demos
+
+    one, two = first(1), first(2)
+    for a, b in zip(one, two):
+        np.testing.assert_array_equal(a.grid, b.grid)
+        np.testing.assert_array_equal(a.paths, b.paths)
+    assert len({d.grid.tobytes() + d.paths.tobytes() for d in one}) == 5  # five different worlds
+    shards = sorted((tmp_path / "w2").iterdir())  # saved here, where the learner runs, 2 a shard
+    assert len(shards) == 2 and [len(load_shard(s)) for s in shards] == [2, 2]
+
+
+@pytest.mark.slow
+def test_train_with_two_ray_workers_checkpoints_and_resumes(local_ray, tmp_path):
+    """The learner here, the expert on 2 workers of the session's Ray: imitation rounds on their
+    demonstrations, a checkpoint, and a resumed run that carries on from it."""
+    from primal.cli import main
+
+    cfg = {
+        "seed": 5,
+        "net": {"conv1": 8, "conv2": 8, "goal_features": 4, "hidden": 16, "lstm": 8},
+        "sizes": [10],
+        "size_weights": [1.0],
+        "num_agents": 3,
+        "num_envs": 2,
+        "episode_length": 16,
+        "update_every": 8,
+        "imitation_probability": 1.0,
+        "imitation_warmup_rounds": 4,
+        "imitation_batch": 2,
+        "demo_workers": 0,
+        "rounds": 4,
+        "checkpoint_every": 2,
+        "eval_every": 0,
+        "learning_rate": 1e-3,
+    }
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    run = tmp_path / "run"
+    base = ["train", "--config", str(tmp_path / "c.yaml"), "--run-dir", str(run), "--no-progress", "--workers", "2"]
+    assert main([*base, "--rounds", "2"]) == 0
+    assert main(base) == 0
+    assert local_ray.is_initialized()  # the session's runtime, neither replaced nor stopped
+    rows = list(csv.DictReader(open(run / "curves.csv")))
+    assert [(int(r["round"]), r["kind"]) for r in rows] == [(1, "il"), (2, "il"), (3, "il"), (4, "il")]
+    assert load_model(run / "model.safetensors")[1]["training"]["round"] == 4

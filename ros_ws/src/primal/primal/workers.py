@@ -1,24 +1,32 @@
-"""Ray workers: the evaluation study's runs spread over processes on this machine or over a cluster.
+"""Ray workers: the evaluation study's runs and training's demonstrations, spread over processes on this
+machine or over a cluster.
 
 Ray is imported here only, and only when ``--workers`` asks for it: without
-the flag everything runs in one process, as before.  A run's result depends
-on its planner, its instance and its index alone (the planners draw from
-``seed + k``), so the study's results are the same whatever the worker count
-and whichever worker runs what; only the timings differ.
+the flag everything runs as before (in one process; the demonstrations in the
+config's ``demo_workers`` local processes).  A study's run depends on its
+planner, its instance and its index alone (the planners draw from
+``seed + k``), and demonstration i on the stream's seed and i alone (a
+generator seeded with both), handed to the learner in index order: the
+results, and the demonstrations the learner sees, are the same whatever the
+worker count and whichever worker made what; only the timings differ (DAgger
+prefixes excepted: they use whichever policy file is newest when drawn).
 
     primal eval --workers 2 ...                         # a local Ray with 2 CPUs, started and stopped here
+    primal train --workers 2 ...                        # the learner here, the expert on 2 Ray workers
     ray start --head --num-cpus 8                       # a cluster's head (each other node: ray start --address ...)
     primal eval --workers 16 --ray-address HEAD:6379 ...
 
 Every node of a cluster needs this project installed (the same commit,
 ``scripts/setup.sh`` or ``pip install -e ros_ws/src/primal``) and the model
-file at the same path.
+file at the same path (and, for DAgger, the run folder).
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 
 from .errors import InputError
 
@@ -79,6 +87,105 @@ class EvalPool:
 
     def run(self, planner: str, instances: Sequence) -> Iterator[dict]:
         yield from self._pool.map(lambda a, job: a.run.remote(planner, *job), list(enumerate(instances)))
+
+    def close(self) -> None:
+        import ray
+
+        for a in self._actors:
+            ray.kill(a)
+        if self._started:
+            ray.shutdown()
+
+
+class _DemoWorker:
+    """One Ray actor: demonstration i from a generator seeded with (seed, i), as many draws as the expert
+    needs to produce one."""
+
+    def __init__(self, seed: int, dist, epsilon: float, time_limit: float, max_steps: int, dagger: tuple):
+        import torch
+
+        torch.set_num_threads(1)
+        self.args = (dist, epsilon, time_limit, max_steps, dagger)
+        self.seed = seed
+        self.loaded: tuple = ()
+
+    def demo(self, index: int):
+        import numpy as np
+
+        from .training.demos import next_demo
+
+        rng = np.random.default_rng([self.seed, index])
+        while True:
+            demo, self.loaded = next_demo(rng, *self.args, self.loaded)
+            if demo is not None:
+                return demo.grid, demo.paths
+
+
+class RayDemoStream:
+    """Fresh demonstrations from ``workers`` Ray actors, as :class:`primal.training.demos.DemoStream` gives them
+    (``get``, ``close``), in index order; saved as shards of ``shard_size`` in ``out_dir`` here, where the
+    learner runs."""
+
+    def __init__(
+        self,
+        workers: int,
+        address: str | None,
+        seed: int,
+        dist,
+        epsilon: float,
+        time_limit: float,
+        max_steps: int,
+        out_dir: str | None = None,
+        shard_size: int = 200,
+        dagger: tuple = (None, 0.0, 0, "odrm", None, 0.0),
+    ):
+        import ray
+
+        self._started = connect(workers, address)
+        actor = ray.remote(num_cpus=1)(_DemoWorker)
+        self._actors: list = [actor.remote(seed, dist, epsilon, time_limit, max_steps, dagger) for _ in range(workers)]
+        self.seed, self.out_dir, self.shard_size = seed, out_dir, shard_size
+        self._in_flight: dict = {}  # object ref -> (index, actor)
+        self._ready: dict[int, tuple] = {}
+        self._next_index = self._next_out = 0
+        self._pending: list = []
+        self._shards = 0
+        if out_dir is not None:
+            Path(out_dir).mkdir(parents=True, exist_ok=True)
+        for a in self._actors:  # two each, so an actor never waits for the learner to ask
+            for _ in range(2):
+                self._submit(a)
+
+    def _submit(self, actor) -> None:
+        self._in_flight[actor.demo.remote(self._next_index)] = (self._next_index, actor)
+        self._next_index += 1
+
+    def get(self, timeout: float = 0.0):
+        """The next demonstration in index order, waiting up to ``timeout`` seconds; None if it is not done."""
+        import ray
+
+        from .training.demos import Demo, save_shard
+
+        deadline = time.monotonic() + timeout
+        while self._next_out not in self._ready:
+            left = max(0.0, deadline - time.monotonic())
+            done, _ = ray.wait(list(self._in_flight), num_returns=1, timeout=left)
+            if not done:
+                return None
+            for ref in done:
+                index, actor = self._in_flight.pop(ref)
+                self._ready[index] = ray.get(ref)
+                self._submit(actor)
+        grid, paths = self._ready.pop(self._next_out)
+        self._next_out += 1
+        demo = Demo(grid, paths)
+        if self.out_dir is not None:
+            self._pending.append(demo)
+            if len(self._pending) >= self.shard_size:
+                name = f"demos-ray{self.seed}-{self._shards:05d}-{int(time.time())}.npz"
+                save_shard(Path(self.out_dir) / name, self._pending)
+                self._pending, self._shards = [], self._shards + 1
+        return demo
 
     def close(self) -> None:
         import ray

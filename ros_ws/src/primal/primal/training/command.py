@@ -21,6 +21,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar (for logs)")
     p.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="make the expert's demonstrations on N Ray workers (the learner stays here) in place of the "
+        "config's demo_workers processes; the same demonstrations whatever N",
+    )
+    p.add_argument(
+        "--ray-address",
+        metavar="ADDRESS",
+        help="with --workers: the Ray cluster to use (HOST:PORT); default: a local Ray with N CPUs",
+    )
+    p.add_argument(
         "--eval-only", action="store_true", help="evaluate the run's current weights on the fixed cells and exit"
     )
 
@@ -30,6 +43,10 @@ def run(args: argparse.Namespace) -> int:
     from .config import RESUMABLE_CHANGES, TrainConfig
     from .trainer import Trainer
 
+    if args.workers < 0:
+        raise InputError("--workers", f"must be >= 0, got {args.workers}")
+    if args.ray_address and not args.workers:
+        raise InputError("--ray-address", "needs --workers N")
     cfg = TrainConfig.load(args.config)
     saved = Path(args.run_dir) / "config.yaml"
     if saved.exists() and TrainConfig.load(saved).fingerprint() != cfg.fingerprint():
@@ -39,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             args.config, f"differs from the config {saved} was started with in {fields}; use a new --run-dir"
         )
-    trainer = Trainer(cfg, args.run_dir)
+    trainer = Trainer(cfg, args.run_dir, args.workers, args.ray_address)
     # A plain `kill` must still stop the expert processes (the trainer's finally block closes them).
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     if args.eval_only:

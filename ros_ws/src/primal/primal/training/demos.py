@@ -164,6 +164,31 @@ def _latest_policy(path: str | None, loaded: tuple):
         return loaded
 
 
+def next_demo(
+    rng: np.random.Generator,
+    dist: TrainingDistribution,
+    epsilon: float,
+    time_limit: float,
+    max_steps: int,
+    dagger: tuple,
+    loaded: tuple = (),
+) -> tuple[Demo | None, tuple]:
+    """One draw of the demonstration generators: a DAgger prefix of the latest policy or none (``dagger``:
+    policy path, probability, longest prefix, expert, shield patience, lifelong share), then
+    :func:`expert_demo`; returns the demonstration (None if the expert gave up) and the policy now loaded."""
+    policy_path, dagger_probability, dagger_max_prefix, expert, shield_patience, lifelong_share = dagger
+    prefix_policy, prefix = None, 0
+    if dagger_probability > 0 and rng.random() < dagger_probability:
+        loaded = _latest_policy(policy_path, loaded)
+        if loaded:
+            prefix_policy, prefix = loaded[1], int(rng.integers(1, dagger_max_prefix + 1))
+    lifelong = prefix > 0 and rng.random() < lifelong_share
+    demo = expert_demo(
+        rng, dist, epsilon, time_limit, max_steps, prefix_policy, prefix, expert, shield_patience, lifelong
+    )
+    return demo, loaded
+
+
 def _worker(
     queue,
     out_dir: str | None,
@@ -179,20 +204,11 @@ def _worker(
 
     torch.set_num_threads(1)
     rng = np.random.default_rng(seed)
-    policy_path, dagger_probability, dagger_max_prefix, expert, shield_patience, lifelong_share = dagger
     loaded: tuple = ()
     pending: list[Demo] = []
     shard_index = 0
     while True:
-        prefix_policy, prefix = None, 0
-        if dagger_probability > 0 and rng.random() < dagger_probability:
-            loaded = _latest_policy(policy_path, loaded)
-            if loaded:
-                prefix_policy, prefix = loaded[1], int(rng.integers(1, dagger_max_prefix + 1))
-        lifelong = prefix > 0 and rng.random() < lifelong_share
-        demo = expert_demo(
-            rng, dist, epsilon, time_limit, max_steps, prefix_policy, prefix, expert, shield_patience, lifelong
-        )
+        demo, loaded = next_demo(rng, dist, epsilon, time_limit, max_steps, dagger, loaded)
         if demo is None:
             continue
         queue.put((demo.grid, demo.paths))

@@ -25,6 +25,7 @@ import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -85,8 +86,13 @@ def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 
 
 class Trainer:
-    def __init__(self, config: TrainConfig, run_dir: str | os.PathLike):
+    def __init__(
+        self, config: TrainConfig, run_dir: str | os.PathLike, workers: int = 0, ray_address: str | None = None
+    ):
+        """``workers`` > 0: the fresh demonstrations come from that many Ray workers (:mod:`primal.workers`; a
+        local Ray, or the cluster at ``ray_address``) in place of the config's ``demo_workers`` processes."""
         self.cfg = config
+        self.workers, self.ray_address = workers, ray_address
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         torch.set_num_threads(config.torch_threads)
@@ -110,7 +116,7 @@ class Trainer:
         )
         self.demo_pool: list[Demo] = load_demo_dirs(config.demo_dirs)
         self.demo_uses = np.zeros(len(self.demo_pool), dtype=np.int64)
-        self.stream: DemoStream | None = None
+        self.stream: Any = None  # a DemoStream or a primal.workers.RayDemoStream, while run() runs
         self._health_probe: torch.Tensor | None = None
         self._resume()
 
@@ -556,24 +562,31 @@ class Trainer:
         cfg = self.cfg
         target = cfg.rounds if rounds is None else self.round + rounds
         deadline = None if minutes is None else time.monotonic() + 60.0 * minutes
-        if cfg.demo_workers > 0 and cfg.imitation_probability > 0:
-            self.stream = DemoStream(
-                cfg.demo_workers,
-                cfg.seed + self.round,
-                self.dist,
-                cfg.expert_epsilon,
-                cfg.expert_time_limit,
-                cfg.episode_length,
-                out_dir=str(self.run_dir / "demos"),
-                dagger=(
-                    str(self.run_dir / "model.safetensors"),
-                    cfg.dagger_probability,
-                    cfg.dagger_max_prefix,
-                    cfg.expert,
-                    cfg.dagger_shield_patience,
-                    cfg.dagger_lifelong,
-                ),
+        if (self.workers or cfg.demo_workers > 0) and cfg.imitation_probability > 0:
+            expert = (self.dist, cfg.expert_epsilon, cfg.expert_time_limit, cfg.episode_length)
+            dagger = (
+                str(self.run_dir / "model.safetensors"),
+                cfg.dagger_probability,
+                cfg.dagger_max_prefix,
+                cfg.expert,
+                cfg.dagger_shield_patience,
+                cfg.dagger_lifelong,
             )
+            if self.workers:
+                from ..workers import RayDemoStream
+
+                self.stream = RayDemoStream(
+                    self.workers,
+                    self.ray_address,
+                    cfg.seed + self.round,
+                    *expert,
+                    out_dir=str(self.run_dir / "demos"),
+                    dagger=dagger,
+                )
+            else:
+                self.stream = DemoStream(
+                    cfg.demo_workers, cfg.seed + self.round, *expert, out_dir=str(self.run_dir / "demos"), dagger=dagger
+                )
         bar = tqdm(
             total=target, initial=self.round, desc="training", unit="round", disable=not progress, dynamic_ncols=True
         )
