@@ -95,14 +95,13 @@ def main() -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench-train-workers-") as tmp:
         for n in args.workers:
-            trainer = TimedTrainer(cfg, Path(tmp) / f"probe{n}")
+            trainer = Trainer(cfg, Path(tmp) / f"probe{n}")  # for the config's world distribution
             start_s, demos_s, samples_s, rss = demo_rate(cfg, trainer, n, args.seconds)
             share = None
             if args.rounds:
                 learner = TimedTrainer(
-                    dataclasses.replace(cfg, imitation_warmup_rounds=args.rounds), Path(tmp) / f"w{n}"
+                    dataclasses.replace(cfg, imitation_warmup_rounds=args.rounds), Path(tmp) / f"w{n}", workers=n
                 )
-                learner.workers = n
                 learner.run(args.rounds, progress=False)
                 share = learner.updating_s / (learner.updating_s + learner.waiting_s)
             rows.append((n, start_s, demos_s, samples_s, rss, share))
