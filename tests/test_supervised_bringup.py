@@ -146,12 +146,9 @@ def test_a_killed_planner_container_is_restarted_with_all_its_nodes(ros_processe
     assert death["process"] == "planners_0" and death["status"] == -9 and death["restarted"], death
 
 
-def test_a_bridge_killed_mid_move_leaves_its_robot_held_until_the_restarted_bridge_places_it(
-    ros_node, ros_executor, ros_processes, tmp_path
-):
-    """robot_0's bridge dies while its AGV drives between two cells: the sim undoes the unconfirmed move and
-    holds robot_0 stalled where it was; the restarted bridge finds the AGV on the cell it went on to, and the
-    sim places robot_0 there and releases it (docs/reliability.md)."""
+def run_killing_mid_move(ros_node, ros_executor, ros_processes, tmp_path, node_name: str):
+    """A 2-robot scene, robot_0 physical (8 cells to go): ``node_name`` is killed with SIGKILL while robot_0's
+    AGV drives between two cells.  Returns (process, summary, events) once the scene ended, its log checked."""
     from geometry_msgs.msg import PoseStamped
 
     poses = []
@@ -163,11 +160,21 @@ def test_a_bridge_killed_mid_move_leaves_its_robot_held_until_the_restarted_brid
 
     def kill(p):
         wait_until(between_cells, "robot_0 between two cells", executor=ros_executor, processes=[p], timeout=120)
-        next(c for c in psutil.Process(p.pid).children() if "__node:=agv_bridge_robot_0" in c.cmdline()).kill()
+        next(c for c in psutil.Process(p.pid).children() if f"__node:={node_name}" in c.cmdline()).kill()
 
-    args = [*scene_args(MAP, SCEN, 2, 256, 0, "sample", 1.0), *STAND_IN_BRINGUP, "--physical", "1"]  # 8 cells to go
+    args = [*scene_args(MAP, SCEN, 2, 256, 0, "sample", 1.0), *STAND_IN_BRINGUP, "--physical", "1"]
     proc, _, _ = fleet_helpers.run_bringup(ros_processes, tmp_path, args, RUN_TIMEOUT_S, while_running=kill)
     summary, events, _ = checked_log(tmp_path)
+    return proc, summary, events
+
+
+def test_a_bridge_killed_mid_move_leaves_its_robot_held_until_the_restarted_bridge_places_it(
+    ros_node, ros_executor, ros_processes, tmp_path
+):
+    """robot_0's bridge dies while its AGV drives between two cells: the sim undoes the unconfirmed move and
+    holds robot_0 stalled where it was; the restarted bridge finds the AGV on the cell it went on to, and the
+    sim places robot_0 there and releases it (docs/reliability.md)."""
+    proc, summary, events = run_killing_mid_move(ros_node, ros_executor, ros_processes, tmp_path, "agv_bridge_robot_0")
     assert summary["solved"], summary
     assert deaths(summary)["agv_bridge_robot_0"]["restarted"], summary["supervision"]
     marks = [e for e in events if e["event"] in ("hold", "release", "relocate") and e["robot_id"] == "robot_0"]
@@ -184,21 +191,7 @@ def test_an_agv_killed_mid_move_while_its_bridge_lives_is_held_stalled_and_relea
     """robot_0's emulated AGV dies between two cells; its bridge lives on: the move stalls (the pose went
     silent), the sim holds robot_0 stalled on the cell it left, the restarted AGV comes back on that cell,
     the bridge takes it back and the sim releases it; the fleet finishes."""
-    from geometry_msgs.msg import PoseStamped
-
-    poses = []
-    ros_node.create_subscription(PoseStamped, "robot_0/pose", lambda m: poses.append(m.pose.position), 10)
-
-    def between_cells() -> bool:
-        return bool(poses) and max(abs(v % 1.0 - 0.5) for v in (poses[-1].x, poses[-1].y)) > 0.3
-
-    def kill(p):
-        wait_until(between_cells, "robot_0 between two cells", executor=ros_executor, processes=[p], timeout=120)
-        next(c for c in psutil.Process(p.pid).children() if "__node:=emulated_agv_robot_0" in c.cmdline()).kill()
-
-    args = [*scene_args(MAP, SCEN, 2, 256, 0, "sample", 1.0), *STAND_IN_BRINGUP, "--physical", "1"]
-    proc, _, _ = fleet_helpers.run_bringup(ros_processes, tmp_path, args, RUN_TIMEOUT_S, while_running=kill)
-    summary, events, _ = checked_log(tmp_path)
+    _, summary, events = run_killing_mid_move(ros_node, ros_executor, ros_processes, tmp_path, "emulated_agv_robot_0")
     assert summary["solved"], summary
     assert list(deaths(summary)) == ["emulated_agv_robot_0"] and deaths(summary)["emulated_agv_robot_0"]["restarted"]
     marks = [e for e in events if e["event"] in ("hold", "release", "relocate") and e["robot_id"] == "robot_0"]

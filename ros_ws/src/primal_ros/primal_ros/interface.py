@@ -376,6 +376,18 @@ def process_event_msg(seq: int, event: str, record: dict, stamp=None):
     return msg
 
 
+def received_process_event(node, msg, last_seq: int) -> dict | None:
+    """:func:`process_event` of a message newer than ``last_seq`` (a transient-local topic sends a late
+    subscriber the earlier ones again), or None: an older one, or a malformed one (a warning in ``node``'s log)."""
+    if msg.seq <= last_seq:
+        return None
+    try:
+        return process_event(msg)
+    except InputError as e:
+        node.get_logger().warning(str(e))
+        return None
+
+
 def process_event(msg) -> dict:
     """The event-log record of a primal_msgs/ProcessEvent (InputError when its ``event`` is unknown)."""
     if msg.event not in PROCESS_EVENTS:

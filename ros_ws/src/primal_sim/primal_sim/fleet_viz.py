@@ -43,8 +43,8 @@ from primal_ros.interface import (
     SUPERVISION_TOPIC,
     fleet_moves,
     move_topic,
-    process_event,
     received_map,
+    received_process_event,
     received_robots,
     run_node,
 )
@@ -153,14 +153,10 @@ class FleetVizNode(Node):
         )
 
     def on_process_event(self, msg: ProcessEvent) -> None:
-        if msg.seq <= self._process_seq:
+        record = received_process_event(self, msg, self._process_seq)
+        if record is None:
             return
-        try:
-            record = process_event(msg)
-        except InputError as e:
-            self.get_logger().warning(str(e))
-            return
-        self._process_seq = int(msg.seq)
+        self._process_seq = record["seq"]
         self.recorder.log_process_event(max(record["at_step"], 0), record, self._stamp(msg.header))
 
     def on_move(self, topic_robot_id: str, msg: GridMove) -> None:

@@ -99,7 +99,7 @@ from primal_ros.interface import (
     fleet_state_msg,
     grid_to_map_msg,
     move_topic,
-    process_event,
+    received_process_event,
     report_topic,
     run_node,
 )
@@ -428,14 +428,10 @@ class SimNode(Node):
 
     def on_process_event(self, msg: ProcessEvent) -> None:
         """fleet_bringup saw a process exit, come back or be given up on: into the event log."""
-        if self.done_reason is not None or msg.seq <= self._process_seq:
+        record = None if self.done_reason is not None else received_process_event(self, msg, self._process_seq)
+        if record is None:
             return
-        try:
-            record = process_event(msg)
-        except InputError as e:
-            self.get_logger().warning(str(e))
-            return
-        self._process_seq = int(msg.seq)
+        self._process_seq = record["seq"]
         self.sim.log_process_event(record)
         self._flush_events()
 

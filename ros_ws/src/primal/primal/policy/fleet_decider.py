@@ -64,7 +64,29 @@ def read_entries(grid: np.ndarray, robots: Sequence[RobotView], warnings: list[s
     return ids, cells, goals
 
 
-class FleetDecider:
+class _OnOneMap:
+    """What every decider does with the map: keep it, and start over when another one comes."""
+
+    grid: np.ndarray | None = None
+
+    @property
+    def has_map(self) -> bool:
+        return self.grid is not None
+
+    def set_map(self, grid: np.ndarray) -> bool:
+        """Use ``grid`` from now on; returns False when it is the map already in use."""
+        grid = np.asarray(grid, dtype=bool)
+        if self.grid is not None and self.grid.shape == grid.shape and np.array_equal(self.grid, grid):
+            return False
+        self.grid = grid
+        self._map_changed(grid)
+        return True
+
+    def _map_changed(self, grid: np.ndarray) -> None:
+        pass
+
+
+class FleetDecider(_OnOneMap):
     """The policy deciding for a set of robots, one fleet step at a time.
 
     A robot's LSTM state is reset when its goal changes, when it leaves the
@@ -78,7 +100,6 @@ class FleetDecider:
         # ``primal solve --planner primal+shield`` decides: the "valid" filter then only applies in random_order.
         self.filter_moves = runner.rule.action_filter == "valid" and step_resolution != "shield"
         self.distance_cap = runner.distance_cap if distance_cap is None else distance_cap
-        self.grid: np.ndarray | None = None
         self.builder: ObservationBuilder | None = None
         self.last_step: int | None = None
         self._goals: dict[str, Cell] = {}  # robots with LSTM state, and the goal it was built for
@@ -86,16 +107,7 @@ class FleetDecider:
             str, Cell
         ] = {}  # each robot's cell in the previous state (the action filter's "previous")
 
-    @property
-    def has_map(self) -> bool:
-        return self.grid is not None
-
-    def set_map(self, grid: np.ndarray) -> bool:
-        """Use ``grid`` from now on; returns False when it is the map already in use."""
-        grid = np.asarray(grid, dtype=bool)
-        if self.grid is not None and self.grid.shape == grid.shape and np.array_equal(self.grid, grid):
-            return False
-        self.grid = grid
+    def _map_changed(self, grid: np.ndarray) -> None:
         self.builder = ObservationBuilder(
             grid,
             fov=self.runner.net.config.fov,
@@ -106,7 +118,6 @@ class FleetDecider:
         self.runner.reset(list(self._goals))
         self._goals.clear()
         self._last_cell.clear()
-        return True
 
     def decide(
         self, step: int, robots: Sequence[RobotView], controlled: Collection[str] | None = None
@@ -155,7 +166,7 @@ class FleetDecider:
         return [Decision(rid, step + 1, a, p) for rid, a, p in zip(keys, actions.tolist(), probs)], warnings
 
 
-class DistanceDecider:
+class DistanceDecider(_OnOneMap):
     """The stand-in for the policy that needs no model: each robot asks for its move along a shortest path to
     its goal (of equals, one into a cell no robot stands on, then the lowest action id; STAY on the goal) and
     states no preference among the others (uniform probabilities).
@@ -169,19 +180,7 @@ class DistanceDecider:
     PROBABILITIES = np.full(NUM_ACTIONS, 1.0 / NUM_ACTIONS, dtype=np.float32)
 
     def __init__(self) -> None:
-        self.grid: np.ndarray | None = None
         self.last_step: int | None = None
-
-    @property
-    def has_map(self) -> bool:
-        return self.grid is not None
-
-    def set_map(self, grid: np.ndarray) -> bool:
-        grid = np.asarray(grid, dtype=bool)
-        if self.grid is not None and self.grid.shape == grid.shape and np.array_equal(self.grid, grid):
-            return False
-        self.grid = grid
-        return True
 
     def decide(
         self, step: int, robots: Sequence[RobotView], controlled: Collection[str] | None = None
