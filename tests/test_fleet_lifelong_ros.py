@@ -1,12 +1,13 @@
 """A lifelong scene through real nodes: fleet_bringup with a task file, sim_node and the fleet planner (the
-shipped model) over DDS; goals appended through ``fleet/append_goals`` while it runs."""
+stand-in planner, so that the counts do not hang on a model) over DDS; goals appended through
+``fleet/append_goals`` while it runs."""
 
 import json
 
 import numpy as np
 import pytest
 
-from fleet_helpers import run_bringup
+from fleet_helpers import STAND_IN_BRINGUP, run_bringup
 from primal.movingai import write_map
 from ros_helpers import call_service, require_ros_env
 
@@ -45,7 +46,8 @@ def test_a_lifelong_scene_counts_every_arrival_the_log_records(ros_node, ros_exe
             )
 
     args = ["--map", tmp_path / "open-8.map", "--tasks", tmp_path / "tasks.json", "--steps", str(STEPS)]
-    args += ["--fleet-planner", "--step-timeout", "10", "--step-period", "0.05"]
+    # Steps of 0.3 s: the stand-in decides in a millisecond, and the scene must outlast the service calls.
+    args += [*STAND_IN_BRINGUP, "--fleet-planner", "--step-timeout", "10", "--step-period", "0.3"]
     proc, summary, steps = run_bringup(ros_processes, tmp_path / "out", args, 240.0, while_running=append)
 
     bad, good = answers
@@ -68,7 +70,7 @@ def test_a_physical_robot_and_the_rescue_in_a_lifelong_scene(ros_processes, tmp_
     (tmp_path / "tasks.json").write_text(json.dumps(TASKS))
     args = ["--map", tmp_path / "open-8.map", "--tasks", tmp_path / "tasks.json", "--steps", str(STEPS)]
     args += ["--physical", "1", "--rescue", "--stall-steps", "4", "--join", "robot_3:3,7:4,7:4,4@5"]
-    args += ["--fleet-planner", "--step-timeout", "10"]
+    args += [*STAND_IN_BRINGUP, "--fleet-planner", "--step-timeout", "10"]
     proc, summary, steps = run_bringup(ros_processes, tmp_path / "out", args, 240.0)
     robots = {r["robot_id"]: r for r in summary["robots"]}
     assert robots["robot_0"]["kind"] == "physical" and robots["robot_0"]["goals_reached"] > 0
