@@ -16,6 +16,7 @@ service (tests/test_faults.py; README, Reliability).
 
 import json
 import math
+import re
 import subprocess
 import sys
 import time
@@ -138,7 +139,13 @@ def test_sim_node_survives_a_flood_of_hostile_moves_and_its_log_replays(
     doc = json.loads(summary.read_text())
     assert doc["steps"] == FLOOD_STEPS and doc["rejected_moves"] == report.rejected_moves > 100, doc
     log = sim.stderr()
-    assert "ignored move from 'a': message names robot 'b', not the topic's robot" in log
+    # Each refusal is in the event log; the node's log prints the first few of a tick in one line each (which
+    # ones depends on what arrives first) and counts the rest.
+    rejected = [json.loads(line) for line in events.read_text().splitlines() if '"rejected_move"' in line]
+    assert any(
+        e["robot_id"] == "b" and e["reason"] == "message names robot 'b', not the topic's robot" for e in rejected
+    ), rejected[:20]
+    assert re.search(r"ignored move from '(a|b|ghost)': ", log), log[-2000:]
     assert "more moves (see the event log)" in log
     ignored_lines = sum("ignored" in line for line in log.splitlines())
     assert ignored_lines < report.rejected_moves / 2, (ignored_lines, report.rejected_moves)
