@@ -273,7 +273,8 @@ def test_a_killed_rescue_planner_s_robots_go_back_to_their_planners(ros_node, ro
     claims = [e for e in events if e["event"] == "rescue"]
     (timeout,) = [e for e in claims if e["reason"] == "timeout"]
     ids = sorted(r["robot_id"] for r in summary["robots"])
-    assert claims[0]["reason"] == "stall" and sorted(timeout["handed_back"]) == ids and timeout["silent_s"] > 1.5
+    # Silent past rescue_timeout_s; the log rounds to the millisecond, so 1.5004 s reads 1.5.
+    assert claims[0]["reason"] == "stall" and sorted(timeout["handed_back"]) == ids and timeout["silent_s"] >= 1.5
     assert timeout["fleet_step"] >= killed_at
     # Step by step (which step ran whose moves around the hand-back) depends on process timing here; the
     # exact semantics are tested on FleetSim in test_fleet_rescue.py. What must hold: after the hand-back
