@@ -248,10 +248,12 @@ def test_kill_9_of_any_node_in_a_loop_of_runs_leaves_the_rest_consistent_and_eac
         run_dir = tmp_path / f"run{run}"
         run_dir.mkdir()
         states.clear()
-        # A step waits up to 0.6 s for the live planners' moves, then the dead one's robots stay.
+        # A step waits up to 1.5 s for the live planners' moves, then the dead one's robots stay (0.6 s was
+        # too short for a live planner beside a restarting one on a loaded machine: its moves came late for
+        # three steps in a row).
         # At least 0.5 s a step: with a good policy the scene is solved in ~11 steps, which at 0.2 s could
         # end before this test's node matched a restarted run's new sim (seen in a clean clone).
-        sim_params = ("step_timeout_s:=0.6", "step_period_s:=0.5", "max_steps:=150")
+        sim_params = ("step_timeout_s:=1.5", "step_period_s:=0.5", "max_steps:=150")
         t0 = time.monotonic()
         commands = {
             "fleet_planner": [
@@ -291,6 +293,14 @@ def test_kill_9_of_any_node_in_a_loop_of_runs_leaves_the_rest_consistent_and_eac
                 ros_processes, run_dir, 3, *sim_params, f"resume_from:={run_dir / 'events.jsonl'}"
             )
         else:
+            # Down for two steps at least: the stand-in planner restarts within a step timeout.
+            wait_until(
+                lambda killed_at=killed_at: max(states) >= killed_at + 2,
+                f"run {run}: two steps without {victim}",
+                executor=ros_executor,
+                processes=[procs["sim_node"]],
+                timeout=60,
+            )
             procs[victim] = ros_processes.start(commands[victim], name=victim)
         sim = procs["sim_node"]
         wait_until(
