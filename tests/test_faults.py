@@ -85,11 +85,13 @@ def test_a_map_that_shrinks_mid_run_holds_the_robots_it_strands_lost_and_the_oth
     # Columns x >= 16 cut off: robots 0, 1 and 2 have their goal there (0 and 2 their cell too), 3 and 4 not.
     write_map(tmp_path / "cropped.map", load_map(MAP).grid[:, :16])
     (tmp_path / "short.map").write_text("type octile\nheight 3\nwidth 4\nmap\n....\n....\n")
-    # Steps of 0.4 s: with the stand-in planner the scene could be solved before the map changes.
-    params = ("step_timeout_s:=3.0", "step_period_s:=0.4", "max_steps:=40")
+    # robot_4 gets its planner only once the map has changed, so the scene cannot be solved before that (the
+    # stand-in planner is fast); meanwhile each step waits step_timeout_s for it.
+    params = ("step_timeout_s:=1.0", "wait_for_planners_s:=5.0", "step_period_s:=0.2", "max_steps:=40")
     sim = start_sim(ros_processes, tmp_path, 5, *params)
     ros_processes.start(
-        [FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=all", "-p", STAND_IN_PLANNER], name="fleet_planner"
+        [FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=[robot_0, robot_1, robot_2, robot_3]", "-p", STAND_IN_PLANNER],
+        name="fleet_planner",
     )
     states, sub = watch_states(ros_node)
     wait_for_publishers(sub, executor=ros_executor, processes=[sim])
@@ -107,6 +109,10 @@ def test_a_map_that_shrinks_mid_run_holds_the_robots_it_strands_lost_and_the_oth
     )
     assert answer.success and "(16x20, was 20x20)" in answer.message, answer
     assert all(f"robot_{i}" in answer.message for i in (0, 1, 2)), answer
+    ros_processes.start(
+        [PLANNER, "--ros-args", "-r", "__node:=planner_robot_4", "-p", "robot_id:=robot_4", "-p", STAND_IN_PLANNER],
+        name="planner_robot_4",
+    )
     maps = []  # subscribed after the load: the one latched map is the new one
     map_sub = ros_node.create_subscription(OccupancyGrid, "map", maps.append, MAP_QOS)
     wait_for_publishers(map_sub, executor=ros_executor, processes=[sim])
