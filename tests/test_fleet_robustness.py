@@ -95,13 +95,15 @@ def read_run(tmp_path):
 def test_a_killed_planners_robot_stays_an_obstacle_and_a_restarted_one_finishes(
     ros_node, ros_executor, ros_processes, tmp_path
 ):
-    sim = start_sim(ros_processes, tmp_path, 4, "step_timeout_s:=0.4", "max_steps:=150", "step_period_s:=0.5")
+    # Steps of 0.8 s: robot_1 must still be on its way when this node, which may trail the sim on a loaded
+    # machine, sees state 2 and kills its planner.
+    sim = start_sim(ros_processes, tmp_path, 4, "step_timeout_s:=0.4", "max_steps:=150", "step_period_s:=0.8")
     planners = {f"robot_{i}": start_planner(ros_processes, f"robot_{i}") for i in range(4)}
     states, sub = watch_states(ros_node)
     wait_for_publishers(sub, executor=ros_executor, processes=[sim])
     # Any state from 2 on (the sim may have stepped before this subscriber matched).
     wait_until(lambda: states and max(states) >= 2, "state 2", executor=ros_executor, processes=[sim], timeout=60)
-    # kill -9 at once: robot_1's goal is 7 cells (3.5 s of steps) away, so it is not there yet
+    # kill -9 at once: robot_1's goal is 7 cells (5.6 s of steps) away, so it is not there yet
     # however well the policy drives it (a graceful stop could take long enough for it to arrive).
     ros_processes.stop(planners["robot_1"], grace_s=0.0)
     killed_at = max(states)
