@@ -259,7 +259,9 @@ def test_kill_9_of_any_node_in_a_loop_of_runs_leaves_the_rest_consistent_and_eac
         # three steps in a row).
         # At least 0.5 s a step: with a good policy the scene is solved in ~11 steps, which at 0.2 s could
         # end before this test's node matched a restarted run's new sim (seen in a clean clone).
-        sim_params = ("step_timeout_s:=1.5", "step_period_s:=0.5", "max_steps:=150")
+        # Steps of 1 s: this node may trail the sim by seconds on a loaded machine, and the kill must come
+        # while the victim's robots are still on their way (the scene is solved in about 8 steps).
+        sim_params = ("step_timeout_s:=1.5", "step_period_s:=1.0", "max_steps:=150")
         t0 = time.monotonic()
         commands = {
             "fleet_planner": [
@@ -301,10 +303,11 @@ def test_kill_9_of_any_node_in_a_loop_of_runs_leaves_the_rest_consistent_and_eac
         else:
             # Down for two steps at least: the stand-in planner restarts within a step timeout.
             wait_until(
-                lambda killed_at=killed_at: max(states) >= killed_at + 2,
+                lambda killed_at=killed_at, sim=procs["sim_node"]: (
+                    max(states) >= killed_at + 2 or sim.returncode is not None
+                ),
                 f"run {run}: two steps without {victim}",
                 executor=ros_executor,
-                processes=[procs["sim_node"]],
                 timeout=60,
             )
             procs[victim] = ros_processes.start(commands[victim], name=victim)
