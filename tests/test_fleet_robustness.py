@@ -314,7 +314,8 @@ def test_a_restarted_sim_resumes_from_its_event_log_and_nothing_moves_meanwhile(
     from primal_ros.interface import STATE_QOS
 
     log = tmp_path / "events.jsonl"
-    sim = start_sim(ros_processes, tmp_path, 3, "step_timeout_s:=5.0", "max_steps:=150", "step_period_s:=0.3")
+    # Steps of 1 s until the kill: the scene is solved in about 8 steps, and this node may trail the sim.
+    sim = start_sim(ros_processes, tmp_path, 3, "step_timeout_s:=5.0", "max_steps:=150", "step_period_s:=1.0")
     planner = ros_processes.start(
         [FLEET_PLANNER, "--ros-args", "-p", "robot_ids:=all", "-p", STAND_IN_PLANNER], name="fleet_planner"
     )
