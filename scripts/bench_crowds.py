@@ -6,7 +6,9 @@ PIBT and LaCAM, on the same POGEMA-generated instances (128 steps, all agents on
 
 Prints one row per cell (map kind and team size) and planner: instances solved, the success rate,
 the mean sum of costs over the instances both it and the baseline (``--baseline``, plain PIBT) solved,
-the baseline's mean on the same instances, and seconds per instance.  LaCAM counts as solved when
+the baseline's mean on the same instances, seconds per instance, and for the rescue planners the mean
+share of agent-steps the policy decided on the solved instances (``--stall-steps`` sets their stall
+rule).  LaCAM counts as solved when
 its plan ends within the horizon.  Plans are validated
 (:func:`primal.plans.validate_plan`) as ``primal solve`` does.
 """
@@ -24,7 +26,9 @@ from primal import solve
 from primal.movingai import read_map, read_scen
 
 
-def planner_args(planner: str, horizon: int, time_limit: float, patience: int | None, model: str | None):
+def planner_args(
+    planner: str, horizon: int, time_limit: float, patience: int | None, model: str | None, stall_steps: int | None
+):
     p = argparse.ArgumentParser()
     solve.add_arguments(p)
     argv = [
@@ -45,6 +49,8 @@ def planner_args(planner: str, horizon: int, time_limit: float, patience: int | 
         argv += ["--shield-patience", str(patience)]
     if model:
         argv += ["--model", model]
+    if stall_steps is not None:
+        argv += ["--stall-steps", str(stall_steps)]
     return p.parse_args(argv)
 
 
@@ -60,6 +66,7 @@ def main() -> int:
     p.add_argument("--time-limit", type=float, default=10.0, help="LaCAM's limit per instance, seconds")
     p.add_argument("--shield-patience", type=int, help="primal+shield's patience (default: primal solve's)")
     p.add_argument("--model", help="model file (default: the shipped model)")
+    p.add_argument("--stall-steps", type=int, help="the rescue planners' stall rule (default: primal solve's)")
     p.add_argument("--baseline", default="pibt", help="the planner sums of costs are compared with (default pibt)")
     args = p.parse_args()
     cells = instance_cells(args.instances, ".map", args.cells)
@@ -70,13 +77,15 @@ def main() -> int:
     run_planners = planners + ([args.baseline] if args.baseline not in planners else [])
     print(
         f"{'cell':<16} {'planner':<22} {'solved':>7} {'success':>8} {'SoC':>8} {args.baseline + ' SoC':>9} "
-        f"{'(on)':>5} {'s/inst':>7}"
+        f"{'(on)':>5} {'s/inst':>7} {'policy':>7}"
     )
     for (kind, agents), files in sorted(cells.items()):
         files = files[: args.limit] if args.limit else files
         runs: dict[str, list[dict]] = {}
         for planner in run_planners:
-            pargs = planner_args(planner, args.horizon, args.time_limit, args.shield_patience, args.model)
+            pargs = planner_args(
+                planner, args.horizon, args.time_limit, args.shield_patience, args.model, args.stall_steps
+            )
             rows = []
             for f in tqdm(files, desc=f"{kind}@{agents} {planner}", leave=False, file=sys.stderr):
                 grid = read_map(str(f))
@@ -85,7 +94,14 @@ def main() -> int:
                 t0 = time.perf_counter()
                 doc = solve.solve(grid, [a.start for a in team], [a.goal for a in team], pargs)
                 ok = doc["solved"] and doc["makespan"] <= args.horizon
-                rows.append({"solved": ok, "soc": doc["sum_of_costs"], "s": time.perf_counter() - t0})
+                rows.append(
+                    {
+                        "solved": ok,
+                        "soc": doc["sum_of_costs"],
+                        "s": time.perf_counter() - t0,
+                        "share": doc.get("policy_step_share"),
+                    }
+                )
             runs[planner] = rows
         base = runs[args.baseline]
         for planner in planners:
@@ -96,9 +112,11 @@ def main() -> int:
                 (sum(rs[k]["soc"] for k in both) / len(both)) if both else float("nan") for rs in (rows, base)
             )
             secs = sum(r["s"] for r in rows) / len(rows)
+            shares = [r["share"] for r in rows if r["solved"] and r["share"] is not None]
+            share = f"{sum(shares) / len(shares):.2f}" if shares else "-"
             print(
                 f"{kind + '@' + str(agents):<16} {planner:<22} {solved:>3}/{len(rows):<3} {solved / len(rows):>8.1%} "
-                f"{soc:>8.1f} {base_soc:>9.1f} {len(both):>5} {secs:>7.2f}",
+                f"{soc:>8.1f} {base_soc:>9.1f} {len(both):>5} {secs:>7.2f} {share:>7}",
                 flush=True,
             )
     return 0

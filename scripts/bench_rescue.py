@@ -19,10 +19,11 @@ rescue's step, agents off goal and planned steps executed (``rescued_at``).
 
     source scripts/env.sh
     python scripts/bench_rescue.py [--instances 5] [--model PATH] [--time-limit 60]
-        [--rescue-time-limit 10] [--stall-steps 32] [--policy-cap 0] [--cells default|quick|SPEC;...]
+        [--rescue-time-limit 10] [--stall-steps S] [--policy-cap 0] [--cells default|quick|SPEC;...]
         [--planners primal,primal+rescue,lacam,odrm:10] [--json OUT.json]
 
-``primal+rescue:H`` executes at most H planned steps per rescue, then hands
+``primal+shield`` and ``primal+shield+rescue`` run the policy's steps through the collision shield
+(:mod:`primal.shield`).  ``primal+rescue:H`` executes at most H planned steps per rescue, then hands
 back to the policy (the whole plan once the policy's step cap is reached);
 ``primal+rescue:MODE`` sets the stall rule (:class:`primal.rescue.Progress`):
 ``team`` (default), ``arrivals`` or ``agent``; the two options combine
@@ -48,7 +49,8 @@ from primal.instances import Instance, kind_instance, random_instance
 from primal.planners import lacam, odrm
 from primal.plans import sum_of_costs, validate_plan
 from primal.policy.rollout import PolicyRunner, paper_step_cap, run_episode
-from primal.rescue import DEFAULT_STALL_STEPS, run_with_rescue
+from primal.rescue import DEFAULT_STALL_STEPS, SHIELD_STALL_STEPS, run_with_rescue
+from primal.shield import DEFAULT_PATIENCE
 
 DEFAULT_CELLS = "10/0.3/8,16;20/0.3/16,32;40/0.1/64,128;random:32/32,64;maze:32/16,32;warehouse:48/32,64"
 QUICK_CELLS = "10/0.3/8;20/0.3/16;40/0.1/64;random:32/32;maze:32/16;warehouse:48/32"
@@ -98,11 +100,13 @@ def run_planner(name: str, inst: Instance, k: int, args, runner: PolicyRunner | 
     cap = args.policy_cap or paper_step_cap(max(inst.grid.shape))
     t0 = time.perf_counter()
     out: dict = {}
-    if name == "primal":
-        res = run_episode(runner, inst.grid, inst.starts, inst.goals, cap, seed=args.seed + k)
+    base = name.split(":")[0]
+    patience = DEFAULT_PATIENCE if base.startswith("primal+shield") else None  # every policy step through it
+    if base in ("primal", "primal+shield"):
+        res = run_episode(runner, inst.grid, inst.starts, inst.goals, cap, seed=args.seed + k, shield_patience=patience)
         solved, paths = res.solved, res.paths
         out["policy_step_share"] = 1.0
-    elif name.split(":")[0] == "primal+rescue":
+    elif base in ("primal+rescue", "primal+shield+rescue"):
         # primal+rescue[:H][:MODE]: at most H planned steps per rescue before the policy takes over
         # again; MODE is the stall rule (primal.rescue.Progress).
         options = name.split(":")[1:]
@@ -115,10 +119,11 @@ def run_planner(name: str, inst: Instance, k: int, args, runner: PolicyRunner | 
             inst.goals,
             cap,
             seed=args.seed + k,
-            stall_steps=args.stall_steps,
+            stall_steps=args.stall_steps or (DEFAULT_STALL_STEPS if patience is None else SHIELD_STALL_STEPS),
             time_limit=args.rescue_time_limit,
             horizon=horizon,
             stall_rule=modes[0] if modes else "team",
+            shield_patience=patience,
         )
         solved, paths = res.solved, res.paths
         out.update(
@@ -151,7 +156,7 @@ def run_planner(name: str, inst: Instance, k: int, args, runner: PolicyRunner | 
 
 def table(cells: list[Cell], planners: list[str], runs: dict) -> str:
     head = (
-        f"{'cell':<22}{'planner':<15}{'success':>8}{'SoC common':>12}{'n':>4}{'SoC/lacam':>11}{'SoC own':>10}"
+        f"{'cell':<22}{'planner':<22}{'success':>8}{'SoC common':>12}{'n':>4}{'SoC/lacam':>11}{'SoC own':>10}"
         f"{'policy share':>14}{'rescues':>9}{'median s':>10}"
     )
     lines = [head, "-" * len(head)]
@@ -173,7 +178,7 @@ def table(cells: list[Cell], planners: list[str], runs: dict) -> str:
             shares = [r["policy_step_share"] for r in solved if "policy_step_share" in r]
             rescues = [r["rescues"] for r in rs if "rescues" in r]
             lines.append(
-                f"{cell.key:<22}{p:<15}{100 * len(solved) / len(rs):>7.0f}%{fmt(soc_common, '.1f'):>12}{len(common):>4}"
+                f"{cell.key:<22}{p:<22}{100 * len(solved) / len(rs):>7.0f}%{fmt(soc_common, '.1f'):>12}{len(common):>4}"
                 f"{fmt(statistics.fmean(ratios) if ratios else None, '.2f'):>11}{fmt(soc_own, '.1f'):>10}"
                 f"{fmt(statistics.fmean(shares) if shares else None, '.3f'):>14}"
                 f"{fmt(statistics.fmean(rescues) if rescues else None, '.2f'):>9}"
@@ -200,9 +205,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--stall-steps",
         type=int,
-        default=DEFAULT_STALL_STEPS,
         help="steps without progress (a new agent on goal, or the remaining distance at a new low) "
-        f"that trigger a rescue (default {DEFAULT_STALL_STEPS})",
+        f"that trigger a rescue (default {DEFAULT_STALL_STEPS}, {SHIELD_STALL_STEPS} through the shield)",
     )
     ap.add_argument(
         "--policy-cap",
@@ -238,7 +242,7 @@ def main(argv=None) -> int:
                 )
     print(
         f"model: {args.model or 'shipped'}; {args.instances} instances per cell; time limit {args.time_limit:g}s; "
-        f"rescue: stall {args.stall_steps} steps, LaCAM limit {args.rescue_time_limit:g}s; "
+        f"rescue: stall {args.stall_steps or 'default'} steps, LaCAM limit {args.rescue_time_limit:g}s; "
         f"policy cap {args.policy_cap or 'paper'}"
     )
     print(table(cells, planners, runs))

@@ -15,7 +15,7 @@ from primal.planners.pibt import leader_first_order
 from primal.plans import agent_cost, validate_plan
 from primal.policy.network import NetConfig, PrimalNet
 from primal.policy.rollout import PolicyRunner, run_episode
-from primal.rescue import Progress, policy_step_share, run_with_rescue
+from primal.rescue import DEFAULT_STALL_STEPS, SHIELD_STALL_STEPS, Progress, policy_step_share, run_with_rescue
 
 SMALL = NetConfig(conv1=8, conv2=16, hidden=32, lstm=16)
 
@@ -120,8 +120,8 @@ def test_policy_step_share_counts_until_final_arrival():
     assert policy_step_share([[(2, 0)]], [(2, 0)], []) == 1.0
 
 
-@pytest.mark.parametrize("planner", ["lacam", "primal+rescue"])
-def test_primal_solve_writes_the_plan(tmp_path, planner):
+def solve_with_a_still_policy(tmp_path, planner: str, *options: str) -> dict:
+    """``primal solve`` on a 12x12 instance with a policy that always stays: its PLAN.json, validated."""
     import json
 
     from primal.cli import main
@@ -134,35 +134,33 @@ def test_primal_solve_writes_the_plan(tmp_path, planner):
     write_scen(tmp_path / "m.scen", "m.map", inst.grid, inst.starts, inst.goals)
     save_model(tmp_path / "stay.safetensors", fixed_policy(STAY).net)
     out = tmp_path / "PLAN.json"
-    rc = main(
-        [
-            "solve",
-            "--map",
-            str(tmp_path / "m.map"),
-            "--scen",
-            str(tmp_path / "m.scen"),
-            "--planner",
-            planner,
-            "--model",
-            str(tmp_path / "stay.safetensors"),
-            "--stall-steps",
-            "4",
-            "--time-limit",
-            "20",
-            "--out",
-            str(out),
-        ]
-    )
-    assert rc == 0
+    files = ["--map", str(tmp_path / "m.map"), "--scen", str(tmp_path / "m.scen"), "--out", str(out)]
+    model = ["--model", str(tmp_path / "stay.safetensors")]
+    assert main(["solve", *files, "--planner", planner, *model, "--time-limit", "20", *options]) == 0
     doc = json.loads(out.read_text())
     assert doc["planner"] == planner and doc["solved"]
     h = inst.grid.shape[0]
     paths = [[movingai_to_world(tuple(c), h) for c in p] for p in doc["paths"]]
     validate_plan(inst.grid, inst.starts, inst.goals, paths)
+    return doc
+
+
+@pytest.mark.parametrize("planner", ["lacam", "primal+rescue"])
+def test_primal_solve_writes_the_plan(tmp_path, planner):
+    doc = solve_with_a_still_policy(tmp_path, planner, "--stall-steps", "4")
     if planner == "primal+rescue":
         assert [r["step"] for r in doc["rescues"]] == [4] and 0.0 < doc["policy_step_share"] < 1.0
     else:
         assert "rescues" not in doc and "policy_step_share" not in doc
+
+
+@pytest.mark.parametrize(
+    "planner, stall", [("primal+rescue", DEFAULT_STALL_STEPS), ("primal+shield+rescue", SHIELD_STALL_STEPS)]
+)
+def test_the_rescue_waits_its_planners_default_stall(tmp_path, planner, stall):
+    # Through the shield the rescue comes sooner: a crowd there circles rather than deadlocks.
+    doc = solve_with_a_still_policy(tmp_path, planner)
+    assert doc["rescues"][0]["step"] == stall
 
 
 def test_a_long_walk_is_progress_and_pacing_is_a_stall():

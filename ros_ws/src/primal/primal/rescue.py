@@ -55,6 +55,10 @@ if TYPE_CHECKING:
 
 # Steps without progress that start a rescue: primal+rescue, the fleet's rescue planner and bench_rescue alike.
 DEFAULT_STALL_STEPS = 32
+# primal+shield+rescue's: through the shield a crowd never deadlocks for good, it circles, and 32 steps of that
+# are a quarter of POGEMA's 128-step horizon: in its 64-agent mazes 8 steps solve 87.5% against 25%, the
+# policy still deciding 99% of the steps (docs/crowds.md).
+SHIELD_STALL_STEPS = 8
 DEFAULT_RESCUE_TIME_LIMIT_S = 10.0
 
 

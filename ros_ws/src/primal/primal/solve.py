@@ -23,8 +23,8 @@ same shield ranking every move by true distance, with no learning: the
 baseline a shielded policy must beat.
 
 ``primal+rescue`` (``primal+shield+rescue``: through the shield) runs the policy and, when it stalls for
-``--stall-steps`` steps or reaches ``--max-steps``, completes the problem with LaCAM
-(:mod:`primal.rescue`; ``--time-limit`` bounds each LaCAM call).  Its
+``--stall-steps`` steps (default 32; 8 through the shield) or reaches ``--max-steps``, completes the
+problem with LaCAM (:mod:`primal.rescue`; ``--time-limit`` bounds each LaCAM call).  Its
 PLAN.json adds ``policy_step_share`` and ``rescues`` (a list of ``{step,
 agents_off_goal, runtime_s, planned_steps, reason}``).
 """
@@ -46,7 +46,7 @@ from .grid import Cell, world_to_movingai
 from .movingai import read_map, read_scen
 from .planners.base import PlanResult
 from .plans import makespan, sum_of_costs, validate_plan
-from .rescue import DEFAULT_STALL_STEPS, run_with_rescue
+from .rescue import DEFAULT_STALL_STEPS, SHIELD_STALL_STEPS, run_with_rescue
 from .shield import DEFAULT_PATIENCE
 
 PLANNERS = ("cbs", "odrm", "lacam", "pibt", "primal", "primal+shield", "primal+rescue", "primal+shield+rescue")
@@ -118,7 +118,9 @@ def _primal_rescue(grid, starts, goals, args, shield: bool = False) -> tuple[Pla
         goals,
         _step_cap(grid, args),
         seed=args.seed,
-        stall_steps=args.stall_steps,
+        stall_steps=(SHIELD_STALL_STEPS if shield else DEFAULT_STALL_STEPS)
+        if args.stall_steps is None
+        else args.stall_steps,
         time_limit=args.time_limit,
         shield_patience=args.shield_patience if shield else None,
     )
@@ -173,9 +175,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--stall-steps",
         type=int,
-        default=DEFAULT_STALL_STEPS,
         help="primal+rescue: steps without progress (a new agent on goal, or the remaining distance at a new low) "
-        f"that start a rescue (default {DEFAULT_STALL_STEPS})",
+        f"that start a rescue (default {DEFAULT_STALL_STEPS}; {SHIELD_STALL_STEPS} for primal+shield+rescue)",
     )
     add_shield_patience(p)
     p.add_argument("--model", help="model file of the learned policy (default: the shipped model)")
@@ -199,7 +200,7 @@ def _check_args(args) -> None:
         raise InputError("--epsilon", f"must be at least 1, got {args.epsilon:g}")
     if args.shield_patience < 0:
         raise InputError("--shield-patience", f"must be at least 0, got {args.shield_patience}")
-    if args.stall_steps < 1:
+    if args.stall_steps is not None and args.stall_steps < 1:
         raise InputError("--stall-steps", f"must be at least 1, got {args.stall_steps}")
     if args.max_steps is not None and args.max_steps < 1:
         raise InputError("--max-steps", f"must be at least 1, got {args.max_steps}")
