@@ -223,7 +223,11 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     cells = parse_cells(args.cells)
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
-    runner = PolicyRunner.from_file(args.model) if any(p.startswith("primal") for p in planners) else None
+    # The shield's planners run the shield's model by default (primal.policy.model_io.default_model_path).
+    runners = {
+        shield: PolicyRunner.from_file(args.model, shield=shield)
+        for shield in {p.startswith("primal+shield") for p in planners if p.startswith("primal")}
+    }
     runs: dict = {}
     t_all = time.perf_counter()
     for cell in cells:
@@ -231,7 +235,7 @@ def main(argv=None) -> int:
         for p in planners:
             runs[(cell.key, p)] = []
             for k, inst in enumerate(insts):
-                r = run_planner(p, inst, k, args, runner)
+                r = run_planner(p, inst, k, args, runners.get(p.startswith("primal+shield")))
                 runs[(cell.key, p)].append(r)
                 extra = f" share {r['policy_step_share']:.3f}" if "policy_step_share" in r and r["solved"] else ""
                 print(
@@ -241,7 +245,8 @@ def main(argv=None) -> int:
                     flush=True,
                 )
     print(
-        f"model: {args.model or 'shipped'}; {args.instances} instances per cell; time limit {args.time_limit:g}s; "
+        f"model: {args.model or 'shipped (the shield planners: the shield model)'}; "
+        f"{args.instances} instances per cell; time limit {args.time_limit:g}s; "
         f"rescue: stall {args.stall_steps or 'default'} steps, LaCAM limit {args.rescue_time_limit:g}s; "
         f"policy cap {args.policy_cap or 'paper'}"
     )

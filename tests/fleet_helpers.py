@@ -65,8 +65,8 @@ def core_scene(
     planner: str = "primal",
 ):
     """A scene run in the test process without ROS (:func:`primal.policy.fleet_decider.run_fleet`) with the
-    shipped model (``planner`` "pibt": the stand-in): the reference a run through the nodes must equal.
-    Returns (step events, summary)."""
+    shipped model, its shield model under the shield (``planner`` "pibt": the stand-in): the reference a run
+    through the nodes must equal.  Returns (step events, summary)."""
     from primal.fleet import FleetSim, robots_from_scen
     from primal.occupancy import load_map
     from primal.policy.fleet_decider import DistanceDecider, FleetDecider, run_fleet
@@ -79,7 +79,8 @@ def core_scene(
     if planner == "pibt":
         decider: FleetDecider | DistanceDecider = DistanceDecider()
     else:
-        decider = FleetDecider(PolicyRunner.from_file(None, mode, seed), step_resolution=step_resolution)
+        runner = PolicyRunner.from_file(None, mode, seed, shield=step_resolution == "shield")
+        decider = FleetDecider(runner, step_resolution=step_resolution)
     summary = run_fleet(decider, sim, max_steps, source=planner)
     return [e for e in sim.pop_events() if e["event"] == "step"], summary
 

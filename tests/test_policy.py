@@ -1,6 +1,7 @@
 """The PRIMAL network, model files (safe loading, clear errors) and the policy runner."""
 
 import pickle
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,7 +9,14 @@ import torch
 
 from primal.errors import InputError
 from primal.instances import random_instance
-from primal.policy.model_io import average_models, load_model, save_model
+from primal.policy.model_io import (
+    MODEL_FILE,
+    SHIELD_MODEL_FILE,
+    average_models,
+    default_model_path,
+    load_model,
+    save_model,
+)
 from primal.policy.network import NetConfig, PrimalNet, count_parameters
 from primal.policy.rollout import PolicyRunner, paper_step_cap, run_episode
 
@@ -62,6 +70,16 @@ def test_save_load_round_trip(tmp_path):
     assert loaded.config == SMALL and meta["observation"]["distance_cap"] == 75.0
     x = (torch.rand(2, 4, 10, 10), torch.rand(2, 3))
     torch.testing.assert_close(net(*x, net.initial_state(2))[0], loaded(*x, loaded.initial_state(2))[0])
+
+
+def test_the_shield_planners_default_to_the_model_trained_under_the_shield(monkeypatch):
+    monkeypatch.delenv("PRIMAL_MODEL", raising=False)
+    one_shot, shielded = default_model_path(), default_model_path(shield=True)
+    assert one_shot.name == MODEL_FILE and one_shot.is_file()
+    assert shielded == one_shot.with_name(SHIELD_MODEL_FILE) and shielded.is_file()
+    assert load_model(shield=True)[1]["training"] != load_model()[1]["training"]
+    monkeypatch.setenv("PRIMAL_MODEL", "/elsewhere/m.safetensors")  # one named model serves every planner
+    assert default_model_path() == default_model_path(shield=True) == Path("/elsewhere/m.safetensors")
 
 
 def test_model_file_errors(tmp_path):

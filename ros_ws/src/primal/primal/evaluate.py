@@ -97,7 +97,7 @@ class PlannerSpec:
 
             # primal:FIELD=VALUE,...: the model's decision rule with the fields named changed (DecisionRule;
             # "none" switches an optional setting off); primal-sample = primal:mode=sample.
-            net, meta = load_model(model)
+            net, meta = load_model(model, shield=base == "primal+shield")
             try:
                 rule = DecisionRule.from_meta(meta).parse(("mode=sample," if base == "primal-sample" else "") + arg)
                 self.runner = PolicyRunner(net, meta, seed=seed, rule=rule)

@@ -84,7 +84,7 @@ def _primal(grid, starts, goals, args, shield: bool = False) -> PlanResult:
     """The learned policy, run in the test-mode world until all agents rest or ``--max-steps``; with
     ``shield``, every step resolved by the collision shield (:mod:`primal.shield`)."""
     rollout = _rollout("primal+shield" if shield else "primal")
-    runner = rollout.PolicyRunner.from_file(args.model, mode=args.decision_mode, seed=args.seed)
+    runner = rollout.PolicyRunner.from_file(args.model, mode=args.decision_mode, seed=args.seed, shield=shield)
     ep = rollout.run_episode(
         runner,
         grid,
@@ -110,7 +110,7 @@ def _primal_rescue(grid, starts, goals, args, shield: bool = False) -> tuple[Pla
     """The learned policy (through the shield, with ``shield``), completed by LaCAM when it stalls
     (see :mod:`primal.rescue`)."""
     rollout = _rollout("primal+shield+rescue" if shield else "primal+rescue")
-    runner = rollout.PolicyRunner.from_file(args.model, mode=args.decision_mode, seed=args.seed)
+    runner = rollout.PolicyRunner.from_file(args.model, mode=args.decision_mode, seed=args.seed, shield=shield)
     res = run_with_rescue(
         runner,
         grid,
@@ -179,7 +179,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         f"that start a rescue (default {DEFAULT_STALL_STEPS}; {SHIELD_STALL_STEPS} for primal+shield+rescue)",
     )
     add_shield_patience(p)
-    p.add_argument("--model", help="model file of the learned policy (default: the shipped model)")
+    p.add_argument(
+        "--model",
+        help="model file of the learned policy (default: the shipped model; models/primal-shield.safetensors "
+        "for primal+shield and primal+shield+rescue)",
+    )
     p.add_argument(
         "--decision-mode",
         choices=("greedy", "sample"),

@@ -156,7 +156,7 @@ class PolicyPlannerNode(Node):
         threads = self.p["torch_threads"]
         if threads:
             torch.set_num_threads(threads)
-        path = self.p["model_path"] or str(default_model_path())
+        path = self.p["model_path"] or str(default_model_path(shield=self.p["step_resolution"] == "shield"))
         net, meta = shared_model(path)
         mode = self.p["decision_mode"] or None  # None: the model's decision rule
         if mode is not None and mode not in DECISION_MODES:

@@ -181,7 +181,9 @@ POLICY = {
         "primal (the learned policy) or pibt (no model: each robot asks for its shortest-path move; under the "
         "sim's step_resolution shield the fleet steps as plain PIBT, the same moves whatever model is shipped)",
     ),
-    "model_path": Param("", "model file (.safetensors); empty: the shipped model"),
+    "model_path": Param(
+        "", "model file (.safetensors); empty: the shipped model (its shield model with step_resolution shield)"
+    ),
     "distance_cap": Param(0.0, "goal distance cap of the observation; 0: the model's", **_NON_NEGATIVE),
     "decision_mode": Param("", "greedy or sample; empty: the model's, else greedy"),
     "seed": Param(0, "seed of sampled decisions (drawn per robot and step)"),

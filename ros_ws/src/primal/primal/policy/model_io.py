@@ -20,18 +20,24 @@ from ..files import write_atomic
 from .network import NetConfig, PrimalNet
 
 MODEL_FILE = "primal.safetensors"
+# The policy trained with the collision shield in the loop: the default of the planners that step
+# through the shield (primal+shield, primal+shield+rescue, a fleet whose sim resolves by the shield).
+SHIELD_MODEL_FILE = "primal-shield.safetensors"
 
 
-def default_model_path() -> Path:
-    """The shipped model: ``$PRIMAL_MODEL`` if set, else ``models/primal.safetensors`` of the checkout."""
+def default_model_path(shield: bool = False) -> Path:
+    """The shipped model: ``$PRIMAL_MODEL`` if set, else ``models/primal.safetensors`` of the checkout;
+    with ``shield``, ``models/primal-shield.safetensors`` where the checkout has one."""
     env = os.environ.get("PRIMAL_MODEL")
     if env:
         return Path(env)
     here = Path(__file__).resolve()
+    names = (SHIELD_MODEL_FILE, MODEL_FILE) if shield else (MODEL_FILE,)
     for base in here.parents:
-        candidate = base / "models" / MODEL_FILE
-        if candidate.is_file():
-            return candidate
+        for name in names:
+            candidate = base / "models" / name
+            if candidate.is_file():
+                return candidate
     # Nothing found: name the place a checkout keeps it, so the error says where to look.
     return here.parents[5] / "models" / MODEL_FILE if len(here.parents) > 5 else Path("models") / MODEL_FILE
 
@@ -63,9 +69,9 @@ def read_metadata(path: str | os.PathLike) -> dict:
         raise InputError(path, f"model metadata is not JSON ({e.msg})") from None
 
 
-def load_model(path: str | os.PathLike | None = None) -> tuple[PrimalNet, dict]:
-    """Load a model file; returns the network (eval mode) and its metadata."""
-    path = os.fspath(path if path is not None else default_model_path())
+def load_model(path: str | os.PathLike | None = None, shield: bool = False) -> tuple[PrimalNet, dict]:
+    """Load a model file (None: :func:`default_model_path`); returns the network (eval mode) and its metadata."""
+    path = os.fspath(path if path is not None else default_model_path(shield))
     meta = read_metadata(path)
     config = NetConfig.from_dict(meta["net"])
     net = PrimalNet(config)

@@ -168,10 +168,12 @@ class PolicyRunner:
         seed: int | None = None,
         *,
         rule: DecisionRule | None = None,
+        shield: bool = False,
         **overrides,
     ) -> PolicyRunner:
-        """Load a model file; the rule (default: the model's) with ``mode`` and ``overrides`` changed where not None."""
-        net, meta = load_model(path)
+        """Load a model file (None: the shipped one, the shield's with ``shield``); the rule (default: the
+        model's) with ``mode`` and ``overrides`` changed where not None."""
+        net, meta = load_model(path, shield)
         return cls(net, meta, mode, seed, rule=rule, **overrides)
 
     def observation_builder(self, grid: np.ndarray) -> ObservationBuilder:
