@@ -36,10 +36,16 @@ class PlannerContainer(Node):
 
     def __init__(self, **kwargs):
         super().__init__("planner_container", **kwargs)
-        value = declare(self, PLANNER_CONTAINER)["robot_ids"]
-        if not value:
-            raise InputError("robot_ids", 'parameter is required (-p robot_ids:="[robot_0, robot_1]")')
-        self.robot_ids = distinct_robot_ids(robot_id_list(value, "a non-empty list of robot ids"))
+        try:
+            value = declare(self, PLANNER_CONTAINER)["robot_ids"]
+            if not value:
+                raise InputError("robot_ids", 'parameter is required (-p robot_ids:="[robot_0, robot_1]")')
+            self.robot_ids = distinct_robot_ids(robot_id_list(value, "a non-empty list of robot ids"))
+        except BaseException:
+            # Never handed to run_node, which destroys the nodes it has; a node left alive past rclpy's
+            # shutdown is the suspect of a container that once logged this error and did not exit.
+            self.destroy_node()
+            raise
         self.get_logger().info(f"{len(self.robot_ids)} planner nodes: {', '.join(self.robot_ids)}")
 
 
