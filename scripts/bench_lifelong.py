@@ -15,7 +15,9 @@ validated (:func:`primal.plans.validate_moves`) as ``primal lifelong`` does.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -25,7 +27,7 @@ from primal.lifelong import command
 from primal.lifelong.tasks import GoalSequences, read_tasks
 from primal.movingai import read_map
 
-# POGEMA benchmark, LMAPF, mean throughput over its instances: (RHCR, Follower).  Its warehouse is the 33x46
+# POGEMA benchmark, LMAPF, published mean throughput over its instances: (RHCR, Follower).  Its warehouse is the 33x46
 # wfi_warehouse (scripts/pogema_instances.py --maps); without that file the toolbox's 28x64 one is made instead.
 ANCHORS = {
     ("random", 32): (2.29, 1.80),
@@ -37,6 +39,21 @@ ANCHORS = {
     ("cities", 128): (3.00, 2.82),
     ("cities", 256): (5.13, 4.81),
 }
+
+
+def benchmark_runs() -> dict[tuple, float]:
+    """The benchmark's throughput per (map name, seed, team size, algorithm) (scripts/pogema_anchors.py)."""
+    doc = json.loads(Path(__file__).with_name("pogema_lmapf_anchors.json").read_text())
+    return {(m, s, n, a): t for m, s, n, a, t in doc["rows"]}
+
+
+def same_instance_mean(runs: dict[tuple, float], files: list[Path], algorithm: str) -> float:
+    """The algorithm's mean throughput over the benchmark's runs these task files remake; NaN unless all are."""
+    values = []
+    for f in files:
+        run = json.loads(f.read_text()).get("pogema") or {}
+        values.append(runs.get((run.get("map_name"), run.get("seed"), run.get("num_agents"), algorithm)))
+    return float(np.mean(values)) if values and None not in values else float("nan")
 
 
 def planner_args(planner: str, extra: list[str]) -> argparse.Namespace:
@@ -65,11 +82,16 @@ def main() -> int:
             extra += [flag, str(value)]
     print(
         f"{'cell':<16} {'planner':<22} {'throughput':>10} {'min':>6} {'max':>6} {'step ms':>8} {'p95':>7} "
-        f"{'over':>5} {'RHCR':>6} {'Follower':>8}"
+        f"{'over':>5} {'RHCR (all)':>13} {'Follower (all)':>14}"
     )
+    runs = benchmark_runs()
     for (kind, agents), files in sorted(cells.items()):
         files = files[: args.limit] if args.limit else files
-        rhcr, follower = ANCHORS.get((kind, agents), (float("nan"), float("nan")))
+        published = ANCHORS.get((kind, agents), (float("nan"), float("nan")))
+        anchors = "".join(
+            f" {same_instance_mean(runs, files, a):>{w - 7}.2f} ({p:.2f})"
+            for a, p, w in zip(("RHCR", "Follower"), published, (13, 14))
+        )
         for planner in args.planners.split(","):
             pargs = planner_args(planner, extra)
             throughput, medians, p95s, over = [], [], [], 0
@@ -85,7 +107,7 @@ def main() -> int:
             print(
                 f"{kind + '@' + str(agents):<16} {planner:<22} {np.mean(throughput):>10.2f} "
                 f"{min(throughput):>6.2f} {max(throughput):>6.2f} {np.median(medians):>8.1f} {max(p95s):>7.1f} "
-                f"{over:>5} {rhcr:>6.2f} {follower:>8.2f}",
+                f"{over:>5}{anchors}",
                 flush=True,
             )
     return 0

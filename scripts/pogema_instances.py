@@ -21,7 +21,12 @@ exactly) under environment seed 0; warehouse instance K is seed K on one map.
 ``--maps FILE.yaml`` takes named maps from a POGEMA maps file (name: map text, as MAPF-GPT's
 ``eval_configs/*/maps.yaml``): ``wfi_warehouse`` (the benchmark's 33x46 warehouse) replaces the
 toolbox's for ``warehouse``, and ``cities`` takes the MovingAI city maps (64x64), each city's first
-map first.  Give it once per file (``--maps 03-warehouse.yaml --maps 04-movingai.yaml``).
+map first.  Give it once per file (``--maps 03-warehouse.yaml --maps 04-movingai.yaml``).  The files
+the benchmark's runs loaded are also its repository's ``algorithms/experiments/*/maps.yaml``; the
+warehouse copy under ``raw_data_LMAPF`` marks the start bays and goal cells the other way round.
+
+Each task file records the benchmark run it remakes (``pogema``: map name, environment seed, team
+size), which ``scripts/bench_lifelong.py`` looks up in ``scripts/pogema_lmapf_anchors.json``.
 """
 
 from __future__ import annotations
@@ -46,21 +51,22 @@ LIFELONG_STEPS = {"random": 256, "mazes": 128, "warehouse": 256, "cities": 256} 
 NAMED = ("validation-", "wfi_warehouse")  # names in a maps file that are not MovingAI cities
 
 
-def make_map(kind: str, seed: int, named: dict[str, str]) -> str:
-    if kind == "warehouse" and "wfi_warehouse" in named:
-        return named["wfi_warehouse"]
+def make_map(kind: str, seed: int, named: dict[str, str]) -> tuple[str, str]:
+    """The map of instance ``seed`` of ``kind``: its name in the POGEMA benchmark and its text."""
+    if kind == "warehouse":
+        if "wfi_warehouse" in named:
+            return "wfi_warehouse", named["wfi_warehouse"]
+        return "toolbox-warehouse", generate_wfi_warehouse(WarehouseConfig(wall_width=10))
     if kind == "cities":
         # every city's first map, then every city's second...: the first instances span the cities
         cities = sorted((n for n in named if not n.startswith(NAMED)), key=lambda n: (n.rsplit("_", 1)[1], n))
         if seed >= len(cities):
             raise SystemExit(f"pogema_instances: {len(cities)} city maps given (--maps), instance {seed} asked for")
-        return named[cities[seed]]
+        return cities[seed], named[cities[seed]]
     if kind == "random":
-        return generate_map(MapRangeSettings().sample(seed))
+        return f"validation-random-seed-{seed:03d}", generate_map(MapRangeSettings().sample(seed))
     if kind == "mazes":
-        return MazeGenerator.generate_maze(**MAZES.sample(seed))
-    if kind == "warehouse":
-        return generate_wfi_warehouse(WarehouseConfig(wall_width=10))
+        return f"validation-mazes-seed-{seed:03d}", MazeGenerator.generate_maze(**MAZES.sample(seed))
     raise SystemExit(f"pogema_instances: unknown map kind {kind!r} (random, mazes, warehouse, cities with --maps)")
 
 
@@ -91,11 +97,12 @@ def write_map(out: Path, name: str, obstacles: np.ndarray) -> None:
     (out / f"{name}.map").write_text(f"type octile\nheight {h}\nwidth {w}\nmap\n" + "\n".join(rows) + "\n")
 
 
-def write_tasks(out: Path, name: str, steps: int, starts, sequences) -> None:
+def write_tasks(out: Path, name: str, steps: int, starts, sequences, benchmark: dict) -> None:
     doc = {
         "map": f"{name}.map",
         "max_steps": steps,
         "source": "POGEMA 1.4.0 lifelong (on_target=restart), get_lifelong_targets_xy",
+        "pogema": benchmark,
         "agents": [
             {"start": [int(c), int(r)], "goals": [[int(gc), int(gr)] for gr, gc in seq]}
             for (r, c), seq in zip(starts, sequences)
@@ -139,7 +146,8 @@ def main() -> int:
             try:
                 # the benchmark's lifelong runs: seed 0 on each random or maze map, seeds 0.. on the one warehouse
                 env_seed = 0 if steps and kind != "warehouse" else seed
-                obstacles, starts, goals = starts_and_goals(make_map(kind, seed, named), int(agents), env_seed, steps)
+                map_name, map_str = make_map(kind, seed, named)
+                obstacles, starts, goals = starts_and_goals(map_str, int(agents), env_seed, steps)
             except OverflowError:  # POGEMA found no placement for this many agents on this map
                 skipped.append(seed)
                 if len(skipped) >= MAX_SKIPPED:
@@ -147,7 +155,9 @@ def main() -> int:
             else:
                 if steps:
                     write_map(out, name, obstacles)
-                    write_tasks(out, name, steps, starts, goals)
+                    # the run of the benchmark's raw data this instance remakes (scripts/bench_lifelong.py)
+                    benchmark = {"map_name": map_name, "seed": env_seed, "num_agents": int(agents)}
+                    write_tasks(out, name, steps, starts, goals, benchmark)
                 else:
                     write_instance(out, name, obstacles, starts, goals)
                 made += 1
