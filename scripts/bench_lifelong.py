@@ -7,9 +7,10 @@ LaCAM's rolling horizon on the same POGEMA-generated task files, beside the POGE
 Prints one row per cell (map kind and team size) and planner: the mean throughput (goals reached by the
 team per step, POGEMA's rule) over the cell's instances, its lowest and highest, the step times (the
 median of the runs' medians, the highest of their 95th percentiles), the steps over the per-step limit,
-and the anchors: RHCR
-and Follower, means over the POGEMA benchmark's own instances (its raw data).  Every run's paths are
-validated (:func:`primal.plans.validate_moves`) as ``primal lifelong`` does.
+and the anchors, RHCR and Follower: their mean over the same instances (the POGEMA benchmark's runs that
+the task files remake, from its raw data, ``scripts/pogema_lmapf_anchors.json``; nan unless every file is
+one of them) and, in brackets, the benchmark's published mean over all its instances of the cell.  Every
+run's paths are validated (:func:`primal.plans.validate_moves`) as ``primal lifelong`` does.
 """
 
 from __future__ import annotations
