@@ -66,7 +66,11 @@ def planner_args(planner: str, extra: list[str]) -> argparse.Namespace:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--instances", required=True, help="folder of KIND-AGENTS-SEED.tasks.json and their maps")
-    p.add_argument("--planners", default="primal,primal+shield,primal+shield+rescue,pibt,lacam")
+    p.add_argument(
+        "--planners",
+        default="primal,primal+shield,primal+shield+rescue,pibt,lacam",
+        help="planners of primal lifelong; NAME:congestion runs a shield planner with --guidance congestion",
+    )
     p.add_argument("--cells", help="KIND:AGENTS,... to run (default: every cell in the folder)")
     p.add_argument("--limit", type=int, help="at most this many instances per cell")
     p.add_argument("--window", type=int, help="LaCAM's window (default: primal lifelong's)")
@@ -94,7 +98,8 @@ def main() -> int:
             for a, p, w in zip(("RHCR", "Follower"), published, (13, 14))
         )
         for planner in args.planners.split(","):
-            pargs = planner_args(planner, extra)
+            name, _, guidance = planner.partition(":")  # NAME:congestion, the shield ranking by traffic
+            pargs = planner_args(name, extra + (["--guidance", guidance] if guidance else []))
             throughput, medians, p95s, over = [], [], [], 0
             for f in tqdm(files, desc=f"{kind}@{agents} {planner}", leave=False, file=sys.stderr):
                 grid = read_map(f.with_name(f.name.replace(".tasks.json", ".map")))

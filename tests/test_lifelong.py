@@ -177,16 +177,21 @@ def test_an_unreachable_goal_is_named(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("planner", ["pibt", "lacam", "primal+shield"])
-def test_the_command_writes_run_json_in_movingai_coordinates(tmp_path, planner):
+@pytest.mark.parametrize(
+    "planner, guidance",
+    [("pibt", "none"), ("lacam", "none"), ("primal+shield", "none"), ("pibt", "congestion"),
+     ("primal+shield", "congestion")],
+)  # fmt: skip
+def test_the_command_writes_run_json_in_movingai_coordinates(tmp_path, planner, guidance):
     agents = [{"start": [0, 0], "goals": [[4, 3], [0, 0]]}, {"start": [4, 0], "goals": [[0, 3]]}]
     path, grid = _task_file(tmp_path, agents)
     out = tmp_path / "run.json"
     res = primal("lifelong", "--map", str(tmp_path / "m.map"), "--tasks", str(path), "--planner", planner,
-                 "--no-progress", "--out", str(out))  # fmt: skip
+                 "--guidance", guidance, "--no-progress", "--out", str(out))  # fmt: skip
     assert res.returncode == 0, res.stderr
     doc = json.loads(out.read_text())
-    assert doc["planner"] == planner and doc["steps"] == 20 and len(doc["paths"]) == 2
+    assert doc["planner"] == planner and doc["guidance"] == guidance
+    assert doc["steps"] == 20 and len(doc["paths"]) == 2
     assert all(len(p) == 21 for p in doc["paths"]) and doc["paths"][0][0] == [0, 0]
     tasks = read_tasks(path, grid)
     world_paths = [[movingai_to_world(tuple(c), 4) for c in p] for p in doc["paths"]]

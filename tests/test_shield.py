@@ -6,6 +6,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from primal.grid import DELTAS, EAST, NORTH, STAY, WEST
+from primal.guidance import CongestionGuidance
+from primal.planners.astar import distance_cache
 from primal.plans import validate_plan
 from primal.shield import StepShield, pibt_rollout
 from primal.world import GridWorld
@@ -36,15 +38,20 @@ def team_and_distributions(draw):
         probs[:, draw(st.integers(0, 4))] = 1.0
     fixed = draw(st.lists(st.integers(0, n - 1), max_size=n, unique=True))
     patience = draw(st.sampled_from([0, 1, 8, 1000]))
-    return grid, starts, goals, probs, fixed, patience
+    crowded = draw(st.lists(st.sampled_from(free), max_size=3 * n)) if draw(st.booleans()) else None
+    return grid, starts, goals, probs, fixed, patience, crowded
 
 
 @pytest.mark.slow
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(team_and_distributions())
 def test_the_joint_move_is_conflict_free_and_executes_in_the_world_whatever_the_distributions(case):
-    grid, starts, goals, probs, fixed, patience = case
-    shield = StepShield(grid, goals, seed=3, patience=patience)
+    grid, starts, goals, probs, fixed, patience, crowded = case
+    guidance = None
+    if crowded is not None:  # ranking by congestion-weighted distances
+        guidance = CongestionGuidance(distance_cache(grid), refresh=1)
+        guidance.observe(crowded)
+    shield = StepShield(grid, goals, seed=3, patience=patience, guidance=guidance)
     world = GridWorld(grid, starts, goals)
     before = world.positions.copy()
     actions, order = shield.resolve(world.positions, probs, fixed=fixed)

@@ -33,6 +33,10 @@ draws step off goals now and then.  With
 (with the swap technique), the heuristic baseline any learned ranking must
 beat.
 
+With a :class:`~primal.guidance.CongestionGuidance` the distances that rank
+and the progress guarantee are its congestion-weighted ones, remade from the
+cells the team has used (``advance`` counts them).
+
 The joint move has no two agents on one cell, no swaps and no rotations, so
 it executes in PRIMAL's gridworld, one move at a time, in the leader-first
 order :meth:`StepShield.resolve` returns.  Agents listed as ``fixed`` stay
@@ -47,8 +51,9 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from .grid import DELTAS, NUM_ACTIONS, STAY, Actions
-from .planners.astar import distance_cache
-from .planners.pibt import PIBT, distance_views, leader_first_order
+from .guidance import CongestionGuidance
+from .planners.astar import DistanceTables, distance_cache
+from .planners.pibt import PIBT, leader_first_order
 
 DEFAULT_PATIENCE = 8  # steps off its goal after which an agent ranks by true distance
 CONFIDENT = 0.5  # the share of its probability a move needs to come first (and to take an agent off its goal)
@@ -70,11 +75,13 @@ class StepShield:
         patience: int = DEFAULT_PATIENCE,
         swap: bool = True,
         waited: Sequence[int] | None = None,
+        guidance: CongestionGuidance | None = None,
     ):
         if patience < 0:
             raise ValueError(f"patience must be at least 0, got {patience}")
         self.grid = np.asarray(grid, dtype=bool)
         self.cache = distance_cache(self.grid)
+        self.guidance = guidance
         self.patience = int(patience)
         self.swap = swap
         self.seed = int(seed)
@@ -97,6 +104,11 @@ class StepShield:
         self._goal_cells = goals[:, 1] * self.cache.width + goals[:, 0]
         # No tables yet: resolve() fetches them for its step only, so the map's store bounds their memory.
         self._pibt = PIBT(self.cache, self._goal_cells.tolist(), [], seed=self.seed, swap=self.swap, rotations=False)
+
+    @property
+    def tables(self) -> DistanceTables:
+        """The distances the shield ranks by: the guidance's, else the map's true ones."""
+        return self.guidance.tables if self.guidance is not None else self.cache.tables
 
     def priorities(self) -> np.ndarray:
         """float (n,): each agent's priority now (higher decides first)."""
@@ -133,7 +145,7 @@ class StepShield:
         config = (pos[:, 1] * w + pos[:, 0]).tolist()
         held = {int(i): config[int(i)] for i in fixed}
         held.update({int(i): int(c[1]) * w + int(c[0]) for i, c in (planned or {}).items()})
-        self._pibt.dists = distance_views(self.cache, self._pibt.goals)
+        self._pibt.dists = [t.data for t in self.tables.tables(self._pibt.goals)]
         try:
             self._pibt.preferences = self._rank(pos, probabilities, chosen, held)
             order = np.argsort(-self.priorities(), kind="stable").tolist()
@@ -160,6 +172,8 @@ class StepShield:
         pos = np.asarray(positions, dtype=np.int64).reshape(-1, 2)
         on_goal = np.all(pos == self.goals, axis=1)
         self.waited = np.where(on_goal, 0, self.waited + 1)
+        if self.guidance is not None:
+            self.guidance.observe(pos)
 
     def _rank(self, pos: np.ndarray, probabilities, chosen, held: dict[int, int]) -> list[list[int] | None]:
         """Each agent's candidate cells, best first, or None (rank by true distance, as PIBT) where it has no
@@ -192,7 +206,8 @@ class StepShield:
         inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
         v = np.where(inside, y * w + x, 0)
         ok = inside & ~self.grid.ravel()[v]
-        d = self.cache.tables.values(self._goal_cells[rows], self.cache.tables.slot[v])
+        tables = self.tables
+        d = tables.values(self._goal_cells[rows], tables.slot[v])
         action = np.arange(NUM_ACTIONS)
         sure = confident[rows, None] & (action == first[rows, None])
         rank = np.select([sure, d < d[:, STAY, None], action == STAY], [0, 1, 2], 3)

@@ -3,7 +3,7 @@
     primal lifelong --map FILE.map (--tasks TASKS.json | --agents N) [--steps T]
                     --planner {primal,primal+shield,primal+shield+rescue,pibt,lacam}
                     [--time-limit-per-step S] [--window W] [--stall-steps S] [--shield-patience STEPS]
-                    [--model PATH] [--seed K] [--no-progress] --out RUN.json
+                    [--guidance {none,congestion}] [--model PATH] [--seed K] [--no-progress] --out RUN.json
 
 Goals come from the task file, or are drawn (``--agents N``: N starts and every goal drawn with ``--seed``).
 RUN.json holds ``planner``, ``steps``, ``throughput`` (goals reached by the team per step),
@@ -17,6 +17,9 @@ planner ran.
 ``lacam`` is the centralized reference: LaCAM plans the current goals from the current cells and its plan
 is followed for ``--window`` steps (RHCR's rolling horizon); ``--time-limit-per-step`` bounds each call,
 and a step it cannot plan in time goes to plain PIBT.
+
+``--guidance congestion`` makes the shield of ``pibt``, ``primal+shield`` and ``primal+shield+rescue`` rank
+by distances weighted by the traffic so far (:mod:`primal.guidance`); ``none`` ranks by true distance.
 """
 
 from __future__ import annotations
@@ -30,7 +33,9 @@ import numpy as np
 from ..errors import InputError
 from ..files import write_atomic
 from ..grid import world_to_movingai
+from ..guidance import CongestionGuidance
 from ..movingai import read_map
+from ..planners.astar import distance_cache
 from ..plans import validate_moves
 from ..rescue import DEFAULT_STALL_STEPS
 from ..solve import add_shield_patience
@@ -38,6 +43,7 @@ from .run import DEFAULT_WINDOW, LifelongResult, ShieldPlanner, WindowPlanner, r
 from .tasks import DEFAULT_DRAWN_STEPS, DrawnGoals, GoalSequences, read_tasks
 
 PLANNERS = ("primal", "primal+shield", "primal+shield+rescue", "pibt", "lacam")
+GUIDANCE = ("none", "congestion")
 DEFAULT_STEP_TIME_LIMIT_S = 1.0
 
 
@@ -73,6 +79,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         f"the team for half as many steps (default {DEFAULT_STALL_STEPS})",
     )
     add_shield_patience(p)
+    p.add_argument(
+        "--guidance",
+        choices=GUIDANCE,
+        default="none",
+        help="the shield planners: rank by true distance (none) or by distances weighted by the traffic so far "
+        "(congestion; default none)",
+    )
     p.add_argument("--model", help="model file of the learned policy (default: the shipped model)")
     p.add_argument("--seed", type=int, default=0, help="seed of drawn starts and goals, the policy and the world")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -98,8 +111,6 @@ def _check_args(args) -> None:
 
 def drawn_starts(grid: np.ndarray, agents: int, seed: int) -> list[tuple[int, int]]:
     """``agents`` distinct free cells, each with a free neighbour (so that a goal can be drawn), seeded."""
-    from ..planners.astar import distance_cache
-
     cache = distance_cache(grid)
     candidates = [v for v in range(cache.size) if cache.free[v] and cache.nbrs[v]]
     if agents > len(candidates):
@@ -108,9 +119,13 @@ def drawn_starts(grid: np.ndarray, agents: int, seed: int) -> list[tuple[int, in
     return [cache.cell(candidates[int(k)]) for k in picked]
 
 
+def _guidance(args, grid) -> CongestionGuidance | None:
+    return CongestionGuidance(distance_cache(grid)) if args.guidance == "congestion" else None
+
+
 def _planner_factory(args, grid):
     if args.planner == "pibt":
-        return lambda goals: ShieldPlanner(grid, goals, args.seed), None
+        return lambda goals: ShieldPlanner(grid, goals, args.seed, _guidance(args, grid)), None
     if args.planner == "lacam":
         return lambda goals: WindowPlanner(grid, goals, args.window, args.time_limit_per_step, args.seed), None
     try:
@@ -125,7 +140,8 @@ def _planner_factory(args, grid):
     made: list = []
 
     def make(goals):
-        planner = PolicyPlanner(runner, grid, goals, patience, args.seed)
+        guidance = None if patience is None else _guidance(args, grid)
+        planner = PolicyPlanner(runner, grid, goals, patience, args.seed, guidance)
         if args.planner == "primal+shield+rescue":
             rescue = WindowPlanner(grid, goals, args.window, args.time_limit_per_step, args.seed)
             planner = RescuedPlanner(planner, rescue, grid, args.stall_steps)
@@ -154,6 +170,7 @@ def run_document(args, grid: np.ndarray, starts, goals, steps: int) -> dict:
     h = grid.shape[0]
     doc = {
         "planner": args.planner,
+        "guidance": args.guidance,
         "steps": steps,
         "agents": len(starts),
         "throughput": result.throughput,

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..grid import Cell
+from ..guidance import CongestionGuidance
 from ..policy.rollout import PolicyRunner, policy_actions
 from ..rescue import Progress
 from ..shield import StepShield
@@ -29,7 +30,8 @@ from .run import WindowPlanner, follow_goals
 
 
 class PolicyPlanner:
-    """The policy's step for every agent: under the paper's rule, or through the shield (``shield_patience``)."""
+    """The policy's step for every agent: under the paper's rule, or through the shield (``shield_patience``),
+    which ranks by the ``guidance``'s distances where one is given."""
 
     def __init__(
         self,
@@ -38,11 +40,16 @@ class PolicyPlanner:
         goals: Sequence[Cell],
         shield_patience: int | None = None,
         seed: int = 0,
+        guidance: CongestionGuidance | None = None,
     ):
         self.runner = runner
         self.builder = runner.observation_builder(np.asarray(grid, dtype=bool))
         self.keys = list(range(len(goals)))
-        self.shield = None if shield_patience is None else StepShield(grid, goals, seed=seed, patience=shield_patience)
+        self.shield = (
+            None
+            if shield_patience is None
+            else StepShield(grid, goals, seed=seed, patience=shield_patience, guidance=guidance)
+        )
         runner.reset()
 
     def step(self, world: GridWorld) -> tuple[np.ndarray, Sequence[int] | None]:

@@ -31,6 +31,7 @@ from typing import Protocol
 import numpy as np
 
 from ..grid import Cell
+from ..guidance import CongestionGuidance
 from ..planners import lacam
 from ..planners.astar import INF, distance_cache
 from ..plans import pad_paths
@@ -57,10 +58,13 @@ class StepPlanner(Protocol):
 
 
 class ShieldPlanner:
-    """Plain PIBT through the collision shield (true-distance ranking, swap technique, no rotations)."""
+    """Plain PIBT through the collision shield (true-distance ranking, swap technique, no rotations), or with
+    ``guidance`` ranking by its congestion-weighted distances."""
 
-    def __init__(self, grid: np.ndarray, goals: Sequence[Cell], seed: int = 0):
-        self.shield = StepShield(grid, goals, seed=seed, patience=0)
+    def __init__(
+        self, grid: np.ndarray, goals: Sequence[Cell], seed: int = 0, guidance: CongestionGuidance | None = None
+    ):
+        self.shield = StepShield(grid, goals, seed=seed, patience=0, guidance=guidance)
 
     def step(self, world: GridWorld) -> tuple[np.ndarray, Sequence[int] | None]:
         resolved = self.shield.resolve(world.positions, None)

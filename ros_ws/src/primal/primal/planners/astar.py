@@ -144,9 +144,15 @@ class DistanceTables:
     A table handed out stays valid as long as the caller keeps it, evicted or
     not, so callers fetch the tables of one step and let them go: the store
     then holds at most ``budget`` bytes, and a step more than that.
+
+    With ``costs`` (positive ints by flat cell: the cost of entering it) the
+    tables hold the cheapest cost to the goal instead of the step count, found
+    by a bucketed Dijkstra search (:mod:`primal.guidance` routes round
+    congestion with them); each free cell still has a neighbour that is
+    strictly cheaper to the goal, so PIBT's progress argument holds.
     """
 
-    def __init__(self, cache: DistanceCache, budget: int = DISTANCE_BUDGET):
+    def __init__(self, cache: DistanceCache, budget: int = DISTANCE_BUDGET, costs: np.ndarray | None = None):
         self.budget = budget
         h, w = cache.height, cache.width
         self.width, self.size = w, cache.size
@@ -166,6 +172,13 @@ class DistanceTables:
         row = np.full(self._padded_size, unseen - 1, dtype=self._scratch_dtype)  # walls: never entered
         row[self._padded_free] = unseen
         self._scratch_row = row
+        self._padded_costs = None
+        if costs is not None:
+            costs = np.asarray(costs, dtype=np.int64).ravel()
+            if costs.shape != (cache.size,) or (costs[free] < 1).any():
+                raise ValueError(f"costs must be {cache.size} positive ints, one per cell of the map")
+            self._padded_costs = np.zeros(self._padded_size, dtype=np.int64)
+            self._padded_costs[self._padded_free] = costs[free]
         self._kept: OrderedDict[int, np.ndarray] = OrderedDict()  # goal -> table, least recently used first
         self.nbytes = 0  # bytes of the tables kept
         self.searched = 0  # tables computed so far (a miss of an evicted table counts again)
@@ -207,6 +220,8 @@ class DistanceTables:
 
     def _search(self, goals: Sequence[int]) -> list[np.ndarray]:
         """One breadth-first search of all ``goals`` at once, each in its own block of padded cells."""
+        if self._padded_costs is not None:
+            return self._search_costs(goals)
         w, n = self.width, len(goals)
         unseen = np.iinfo(self._scratch_dtype).max
         dist = np.tile(self._scratch_row, n)
@@ -233,6 +248,44 @@ class DistanceTables:
         # Each its own copy (a view would keep the chunk's block alive); casting unseen to uint16 keeps it the
         # largest value.
         return [t.astype(np.uint16 if m < 0xFFFF else np.uint32) for t, m in zip(tables, longest)]
+
+    def _search_costs(self, goals: Sequence[int]) -> list[np.ndarray]:
+        """Dijkstra's search of all ``goals`` at once with a bucket per cost (Dial's: the costs are small ints),
+        searching backwards: a cell's entry is the cost of the cells entered on its cheapest way to the goal."""
+        assert self._padded_costs is not None
+        w, n, size = self.width, len(goals), self._padded_size
+        unreached = np.iinfo(np.int64).max
+        dist = np.where(self._scratch_row == self._scratch_row.max(), unreached, -1)  # walls -1: never improved
+        dist = np.tile(dist, n)
+        costs = np.tile(self._padded_costs, n)
+        start = np.arange(n, dtype=np.int64) * size
+        start += [(g // w + 1) * (w + 2) + g % w + 1 for g in goals]
+        start = start[dist[start] == unreached]
+        dist[start] = 0
+        buckets: dict[int, list[np.ndarray]] = {0: [start]}
+        while buckets:
+            d = min(buckets)
+            cells = np.unique(np.concatenate(buckets.pop(d)))
+            cells = cells[dist[cells] == d]  # entries improved since they were queued are stale
+            if not cells.size:
+                continue
+            reach = d + costs[cells]  # a neighbour's way through a cell costs entering it
+            for s in self._steps:
+                nb = cells + s
+                better = reach < dist[nb]
+                nb, cost = nb[better], reach[better]
+                np.minimum.at(dist, nb, cost)
+                for c in np.unique(cost).tolist():
+                    buckets.setdefault(c, []).append(nb[cost == c])
+        tables = dist.reshape(n, size)[:, self._padded_free]
+        out = []
+        for t in tables:
+            m = t[t != unreached].max(initial=0)
+            dtype = np.uint16 if m < 0xFFFF else np.uint32
+            row = np.full(self.free_cells + 1, np.iinfo(dtype).max, dtype=dtype)
+            row[:-1] = np.where(t == unreached, np.iinfo(dtype).max, t)
+            out.append(row)
+        return out
 
 
 _CACHES: OrderedDict[tuple, DistanceCache] = OrderedDict()
