@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from primal.grid import EAST, NORTH
-from primal.guidance import BASE, CongestionGuidance
+from primal.guidance import BASE, REMAKE_CHUNK, CongestionGuidance
 from primal.instances import maze_grid
 from primal.planners.astar import DistanceCache, DistanceTables
 from primal.shield import StepShield
@@ -52,18 +52,38 @@ def test_costs_must_be_positive_on_every_free_cell():
 
 def test_the_guidance_counts_cells_and_remakes_its_tables_every_refresh_steps():
     cache = DistanceCache(np.zeros((4, 4), dtype=bool))
-    guidance = CongestionGuidance(cache, refresh=3, weight=2.0)
-    assert guidance.tables is cache.tables
-    for _ in range(2):
+    guidance = CongestionGuidance(cache, refresh=4, weight=3.0)
+    goal = 0  # the corner (0, 0), the most crowded cell
+    plain = guidance.tables([goal])[0]
+    for _ in range(3):
         guidance.observe([(0, 0), (1, 0)])
-    assert guidance.tables is cache.tables, "remade before its refresh"
+    assert guidance.current is cache.tables, "remade before its refresh"
     guidance.observe([(0, 0), (2, 0)])
-    assert guidance.tables is not cache.tables
-    costs = guidance.costs()
-    assert costs[0] == BASE * 3 and costs[1] == round(BASE * (1 + 2 * 2 / 3)) and costs[2] == round(BASE * 5 / 3)
+    costs = guidance.costs()  # BASE * (1 + weight * the share of the 4 steps a robot stood there)
+    assert costs[0] == BASE * 4 and costs[1] == round(BASE * (1 + 3 * 3 / 4)) and costs[2] == round(BASE * 7 / 4)
     assert (costs[3:] == BASE).all()
+    weighted = guidance.tables([goal])[0]
+    assert guidance.current is not cache.tables
+    far = cache.tables.slot[15]  # the corner (3, 3): 6 steps, the last into the goal
+    assert plain[far] == 6 and weighted[far] == 5 * BASE + costs[0]
     with pytest.raises(ValueError):
         CongestionGuidance(cache, refresh=0)
+
+
+def test_a_remake_fills_a_chunk_of_goals_a_step_and_takes_over_when_it_has_them_all():
+    grid = np.zeros((12, 12), dtype=bool)
+    cache = DistanceCache(grid)
+    goals = list(range(REMAKE_CHUNK + 10))
+    guidance = CongestionGuidance(cache, refresh=1)
+    guidance.observe([(0, 0)])
+    first = guidance.tables(goals)
+    assert guidance.current is cache.tables, "a remake took over before it held every goal"
+    second = guidance.tables(goals)
+    assert guidance.current is not cache.tables
+    plain = cache.tables.tables(goals)
+    # weighted tables are in cost units (BASE a free cell), so none equals a true-distance one
+    assert [not np.array_equal(a, b) for a, b in zip(first, plain)] == [True] * REMAKE_CHUNK + [False] * 10
+    assert all(not np.array_equal(a, b) for a, b in zip(second, plain))
 
 
 def test_the_shield_routes_round_the_cells_its_guidance_saw_crowded():

@@ -5,9 +5,12 @@ a warehouse every robot takes the shortest crossing and the gaps through the
 middle of the shelving jam while the others stay free.  A traffic manager
 sees where the fleet has been: every ``refresh`` steps the shield's
 distances are remade with the cost of entering a cell raised by how often
-robots have stood on it, ``BASE * (1 + weight * occupancy / busiest)``
-rounded to an integer, so a route through the busiest cells counts up to
-``1 + weight`` times its length and robots spread over the other routes.
+robots have stood on it, ``BASE * (1 + weight * occupancy)``
+rounded to an integer, where ``occupancy`` is the share of the steps so far
+a robot stood on the cell: a route through cells that are always taken
+counts ``1 + weight`` times its length, and robots spread over the other
+routes.  A remake fills its tables a chunk of goals a step (the others rank
+by the tables before it meanwhile), so no step pays for all of them.
 The idea is Follower's (Skrynnik, Andreychuk, Nesterova, Yakovlev & Panov,
 "Learn to Follow", AAAI 2024), whose robots plan round the agents they have
 seen; here the authority that resolves the step keeps one count for all.
@@ -20,16 +23,18 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .planners.astar import DistanceCache, DistanceTables
+from .planners.astar import DistanceCache, DistanceTables, table_values
 
 BASE = 2  # the cost of entering a cell nobody has used: integer costs between BASE and BASE * (1 + weight)
 DEFAULT_REFRESH = 16  # steps between remakes of the distances
-DEFAULT_WEIGHT = 2.0  # the busiest cell costs 1 + weight times an idle one
+DEFAULT_WEIGHT = 4.0  # a cell held at every step costs 1 + weight times an idle one
+REMAKE_CHUNK = 64  # goals' tables a remake computes a step
 
 
 class CongestionGuidance:
-    """The occupancy count of one map and the distance tables it weighs (``tables``, a
-    :class:`~primal.planners.astar.DistanceTables` in cost units)."""
+    """The occupancy count of one map and the congestion-weighted distance tables it ranks by, in cost units
+    (the interface the shield reads of a :class:`~primal.planners.astar.DistanceTables`: ``tables``,
+    ``values``, ``slot``)."""
 
     def __init__(self, cache: DistanceCache, refresh: int = DEFAULT_REFRESH, weight: float = DEFAULT_WEIGHT):
         if refresh < 1:
@@ -41,17 +46,41 @@ class CongestionGuidance:
         self.weight = float(weight)
         self.occupancy = np.zeros(cache.size, dtype=np.int64)
         self.steps = 0
-        self.tables: DistanceTables = cache.tables
+        self.slot = cache.tables.slot
+        self.current: DistanceTables = cache.tables  # the true distances until the first remake
+        self._remake: DistanceTables | None = None  # being filled since the last refresh
 
     def observe(self, positions: Sequence | np.ndarray) -> None:
-        """Count one executed step's cells ((x, y) each); every ``refresh`` steps, remake the distances."""
+        """Count one executed step's cells ((x, y) each); every ``refresh`` steps, start a remake of the tables."""
         pos = np.asarray(positions, dtype=np.int64).reshape(-1, 2)
         np.add.at(self.occupancy, pos[:, 1] * self.cache.width + pos[:, 0], 1)
         self.steps += 1
         if self.steps % self.refresh == 0:
-            self.tables = DistanceTables(self.cache, self.tables.budget, costs=self.costs())
+            self._remake = DistanceTables(self.cache, self.current.budget, costs=self.costs())
 
     def costs(self) -> np.ndarray:
         """int64 by flat cell: the cost of entering it now."""
-        busiest = max(int(self.occupancy.max()), 1)
-        return np.rint(BASE * (1.0 + self.weight * self.occupancy / busiest)).astype(np.int64)
+        share = self.occupancy / max(self.steps, 1)
+        return np.rint(BASE * (1.0 + self.weight * share)).astype(np.int64)
+
+    def tables(self, goals: Sequence[int]) -> list[np.ndarray]:
+        """Each goal's table, from the remake where it has it; the remake computes up to ``REMAKE_CHUNK`` of
+        the missing ones and takes over once it holds them all."""
+        remake = self._remake
+        if remake is not None:
+            missing = [g for g in dict.fromkeys(goals) if g not in remake]
+            remake.tables(missing[:REMAKE_CHUNK])
+            if len(missing) <= REMAKE_CHUNK:
+                self.current, self._remake, remake = remake, None, None
+        if remake is None:
+            return self.current.tables(goals)
+        # A goal's table comes whole from one store: each agent compares cells of its own table only.
+        done = [g for g in goals if g in remake]
+        found = dict(zip(done, remake.tables(done)))
+        rest = [g for g in goals if g not in found]
+        found.update(zip(rest, self.current.tables(rest)))
+        return [found[g] for g in goals]
+
+    def values(self, goals: Sequence[int], slots: np.ndarray) -> np.ndarray:
+        """As :meth:`DistanceTables.values`, on :meth:`tables`."""
+        return table_values(self.tables(goals), slots)

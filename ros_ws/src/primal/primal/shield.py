@@ -106,9 +106,9 @@ class StepShield:
         self._pibt = PIBT(self.cache, self._goal_cells.tolist(), [], seed=self.seed, swap=self.swap, rotations=False)
 
     @property
-    def tables(self) -> DistanceTables:
+    def tables(self) -> DistanceTables | CongestionGuidance:
         """The distances the shield ranks by: the guidance's, else the map's true ones."""
-        return self.guidance.tables if self.guidance is not None else self.cache.tables
+        return self.guidance if self.guidance is not None else self.cache.tables
 
     def priorities(self) -> np.ndarray:
         """float (n,): each agent's priority now (higher decides first)."""

@@ -207,16 +207,13 @@ class DistanceTables:
                 self.nbytes -= kept.popitem(last=False)[1].nbytes
         return [found[g] for g in goals]
 
+    def __contains__(self, goal: int) -> bool:
+        return goal in self._kept
+
     def values(self, goals: Sequence[int], slots: np.ndarray) -> np.ndarray:
         """int64 distances to ``goals[k]`` at the entries ``slots[k]`` (any shape per goal; ``INF`` where the
         goal cannot be reached and at the blocked cells' entry)."""
-        out = np.empty(slots.shape, dtype=np.int64)
-        tables = self.tables(goals)
-        for k, table in enumerate(tables):
-            out[k] = table[slots[k]]
-        largest = np.array([0xFFFF if t.dtype == np.uint16 else 0xFFFFFFFF for t in tables])  # uint16 or uint32
-        out[out == largest.reshape(-1, *[1] * (slots.ndim - 1))] = INF
-        return out
+        return table_values(self.tables(goals), slots)
 
     def _search(self, goals: Sequence[int]) -> list[np.ndarray]:
         """One breadth-first search of all ``goals`` at once, each in its own block of padded cells."""
@@ -286,6 +283,17 @@ class DistanceTables:
             row[:-1] = np.where(t == unreached, np.iinfo(dtype).max, t)
             out.append(row)
         return out
+
+
+def table_values(tables: Sequence[np.ndarray], slots: np.ndarray) -> np.ndarray:
+    """int64 entries ``slots[k]`` of ``tables[k]`` (any shape per table), ``INF`` where a table has its dtype's
+    largest value (an unreachable goal, the blocked cells' entry)."""
+    out = np.empty(slots.shape, dtype=np.int64)
+    for k, table in enumerate(tables):
+        out[k] = table[slots[k]]
+    largest = np.array([0xFFFF if t.dtype == np.uint16 else 0xFFFFFFFF for t in tables])  # uint16 or uint32
+    out[out == largest.reshape(-1, *[1] * (slots.ndim - 1))] = INF
+    return out
 
 
 _CACHES: OrderedDict[tuple, DistanceCache] = OrderedDict()
