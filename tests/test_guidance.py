@@ -26,13 +26,14 @@ def _dijkstra(cache: DistanceCache, costs: np.ndarray, goal: int) -> dict[int, i
     return best
 
 
-def test_weighted_tables_hold_the_cheapest_cost_and_unit_costs_are_the_true_distances():
+@pytest.mark.parametrize("cheapest", [1, 3])  # the search settles every entry below the lowest + cheapest at once
+def test_weighted_tables_hold_the_cheapest_cost_and_unit_costs_are_the_true_distances(cheapest):
     grid = maze_grid(np.random.default_rng(4), 15)
     cache = DistanceCache(grid)
     goals = [v for v in range(cache.size) if cache.free[v]][::7]
     unit = DistanceTables(cache, costs=np.ones(cache.size, dtype=np.int64)).tables(goals)
     assert all((u == t).all() for u, t in zip(unit, cache.tables.tables(goals)))
-    costs = np.random.default_rng(5).integers(1, 9, cache.size)
+    costs = np.random.default_rng(5).integers(cheapest, cheapest + 8, cache.size)
     weighted = DistanceTables(cache, costs=costs).tables(goals)
     slot = cache.tables.slot
     for g, table in zip(goals, weighted):

@@ -259,11 +259,16 @@ class DistanceTables:
         start += [(g // w + 1) * (w + 2) + g % w + 1 for g in goals]
         start = start[dist[start] == unreached]
         dist[start] = 0
+        step = int(self._padded_costs[self._padded_free].min(initial=1))
         buckets: dict[int, list[np.ndarray]] = {0: [start]}
         while buckets:
-            d = min(buckets)
-            cells = np.unique(np.concatenate(buckets.pop(d)))
-            cells = cells[dist[cells] == d]  # entries improved since they were queued are stale
+            # Every entry below the lowest queued one plus the cheapest cost is final: settle them together.
+            low = min(buckets)
+            queued = [buckets.pop(k) for k in range(low, low + step) if k in buckets]
+            cells = np.unique(np.concatenate([c for q in queued for c in q]))
+            d = dist[cells]
+            keep = (d >= low) & (d < low + step)  # entries improved since they were queued are stale
+            cells, d = cells[keep], d[keep]
             if not cells.size:
                 continue
             reach = d + costs[cells]  # a neighbour's way through a cell costs entering it
