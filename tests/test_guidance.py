@@ -85,6 +85,10 @@ def test_a_remake_fills_a_chunk_of_goals_a_step_and_takes_over_when_it_has_them_
     # weighted tables are in cost units (BASE a free cell), so none equals a true-distance one
     assert [not np.array_equal(a, b) for a, b in zip(first, plain)] == [True] * REMAKE_CHUNK + [False] * 10
     assert all(not np.array_equal(a, b) for a, b in zip(second, plain))
+    new_goal = len(goals)  # handed out after the remake: true distances until the next one
+    assert np.array_equal(guidance.tables([new_goal])[0], cache.tables.tables([new_goal])[0])
+    guidance.observe([(0, 0)])
+    assert not np.array_equal(guidance.tables([new_goal])[0], cache.tables.tables([new_goal])[0])
 
 
 def test_the_shield_routes_round_the_cells_its_guidance_saw_crowded():

@@ -10,7 +10,8 @@ rounded to an integer, where ``occupancy`` is the share of the steps so far
 a robot stood on the cell: a route through cells that are always taken
 counts ``1 + weight`` times its length, and robots spread over the other
 routes.  A remake fills its tables a chunk of goals a step (the others rank
-by the tables before it meanwhile), so no step pays for all of them.
+by the tables before it meanwhile, a goal handed out since then by the true
+distances), so no step pays for all of them.
 The idea is Follower's (Skrynnik, Andreychuk, Nesterova, Yakovlev & Panov,
 "Learn to Follow", AAAI 2024), whose robots plan round the agents they have
 seen; here the authority that resolves the step keeps one count for all.
@@ -28,7 +29,7 @@ from .planners.astar import DistanceCache, DistanceTables, table_values
 BASE = 2  # the cost of entering a cell nobody has used: integer costs between BASE and BASE * (1 + weight)
 DEFAULT_REFRESH = 16  # steps between remakes of the distances
 DEFAULT_WEIGHT = 4.0  # a cell held at every step costs 1 + weight times an idle one
-REMAKE_CHUNK = 64  # goals' tables a remake computes a step
+REMAKE_CHUNK = 32  # goals' tables a remake computes a step
 
 
 class CongestionGuidance:
@@ -64,21 +65,23 @@ class CongestionGuidance:
         return np.rint(BASE * (1.0 + self.weight * share)).astype(np.int64)
 
     def tables(self, goals: Sequence[int]) -> list[np.ndarray]:
-        """Each goal's table, from the remake where it has it; the remake computes up to ``REMAKE_CHUNK`` of
-        the missing ones and takes over once it holds them all."""
+        """Each goal's table: the remake's where it has it, else the last remake's, else (a goal handed out
+        since) the true distances.  The remake computes up to ``REMAKE_CHUNK`` of its missing goals a call and
+        takes over once it holds them all; so the weighted searches are the remakes', a chunk a step."""
         remake = self._remake
         if remake is not None:
             missing = [g for g in dict.fromkeys(goals) if g not in remake]
             remake.tables(missing[:REMAKE_CHUNK])
             if len(missing) <= REMAKE_CHUNK:
-                self.current, self._remake, remake = remake, None, None
-        if remake is None:
-            return self.current.tables(goals)
+                self.current, self._remake = remake, None
         # A goal's table comes whole from one store: each agent compares cells of its own table only.
-        done = [g for g in goals if g in remake]
-        found = dict(zip(done, remake.tables(done)))
-        rest = [g for g in goals if g not in found]
-        found.update(zip(rest, self.current.tables(rest)))
+        found: dict[int, np.ndarray] = {}
+        for store in (self._remake, self.current):
+            if store is not None:
+                have = [g for g in dict.fromkeys(goals) if g not in found and g in store]
+                found.update(zip(have, store.tables(have)))
+        rest = [g for g in dict.fromkeys(goals) if g not in found]
+        found.update(zip(rest, self.cache.tables.tables(rest)))
         return [found[g] for g in goals]
 
     def values(self, goals: Sequence[int], slots: np.ndarray) -> np.ndarray:

@@ -247,8 +247,9 @@ class DistanceTables:
         return [t.astype(np.uint16 if m < 0xFFFF else np.uint32) for t, m in zip(tables, longest)]
 
     def _search_costs(self, goals: Sequence[int]) -> list[np.ndarray]:
-        """Dijkstra's search of all ``goals`` at once with a bucket per cost (Dial's: the costs are small ints),
-        searching backwards: a cell's entry is the cost of the cells entered on its cheapest way to the goal."""
+        """Dijkstra's search of all ``goals`` at once, searching backwards (a cell's entry is the cost of the
+        cells entered on its cheapest way to the goal) and settling a window of costs a round: the costs are
+        small ints, so a round settles many cells of every goal with a few array operations."""
         assert self._padded_costs is not None
         w, n, size = self.width, len(goals), self._padded_size
         unreached = np.iinfo(np.int64).max
@@ -260,25 +261,28 @@ class DistanceTables:
         start = start[dist[start] == unreached]
         dist[start] = 0
         step = int(self._padded_costs[self._padded_free].min(initial=1))
-        buckets: dict[int, list[np.ndarray]] = {0: [start]}
-        while buckets:
-            # Every entry below the lowest queued one plus the cheapest cost is final: settle them together.
-            low = min(buckets)
-            queued = [buckets.pop(k) for k in range(low, low + step) if k in buckets]
-            cells = np.unique(np.concatenate([c for q in queued for c in q]))
-            d = dist[cells]
-            keep = (d >= low) & (d < low + step)  # entries improved since they were queued are stale
-            cells, d = cells[keep], d[keep]
-            if not cells.size:
-                continue
+        # The queue: cells and the cost each was reached at (an entry improved later is stale and skipped).
+        q_cells, q_cost = start, np.zeros(len(start), dtype=np.int64)
+        while q_cells.size:
+            # Every entry below the lowest queued cost plus the cheapest cell's is final: settle them together.
+            low = q_cost.min()
+            now = q_cost < low + step
+            cells, d = q_cells[now], q_cost[now]
+            q_cells, q_cost = q_cells[~now], q_cost[~now]
+            fresh = dist[cells] == d
+            cells, d = cells[fresh], d[fresh]
+            cells, first = np.unique(cells, return_index=True)
+            d = d[first]
             reach = d + costs[cells]  # a neighbour's way through a cell costs entering it
+            found_cells, found_cost = [q_cells], [q_cost]
             for s in self._steps:
                 nb = cells + s
                 better = reach < dist[nb]
                 nb, cost = nb[better], reach[better]
                 np.minimum.at(dist, nb, cost)
-                for c in np.unique(cost).tolist():
-                    buckets.setdefault(c, []).append(nb[cost == c])
+                found_cells.append(nb)
+                found_cost.append(cost)
+            q_cells, q_cost = np.concatenate(found_cells), np.concatenate(found_cost)
         tables = dist.reshape(n, size)[:, self._padded_free]
         out = []
         for t in tables:
