@@ -69,7 +69,7 @@ def main() -> int:
     p.add_argument(
         "--planners",
         default="primal,primal+shield,primal+shield+rescue,pibt,lacam",
-        help="planners of primal lifelong; NAME:congestion runs a shield planner with --guidance congestion",
+        help="planners of primal lifelong; NAME:none or NAME:congestion sets a shield planner's --guidance",
     )
     p.add_argument("--cells", help="KIND:AGENTS,... to run (default: every cell in the folder)")
     p.add_argument("--limit", type=int, help="at most this many instances per cell")
@@ -98,7 +98,7 @@ def main() -> int:
             for a, p, w in zip(("RHCR", "Follower"), published, (13, 14))
         )
         for planner in args.planners.split(","):
-            name, _, guidance = planner.partition(":")  # NAME:congestion, the shield ranking by traffic
+            name, _, guidance = planner.partition(":")  # NAME:GUIDANCE, the shield's ranking
             pargs = planner_args(name, extra + (["--guidance", guidance] if guidance else []))
             throughput, medians, p95s, over = [], [], [], 0
             for f in tqdm(files, desc=f"{kind}@{agents} {planner}", leave=False, file=sys.stderr):

@@ -178,19 +178,19 @@ def test_an_unreachable_goal_is_named(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "planner, guidance",
-    [("pibt", "none"), ("lacam", "none"), ("primal+shield", "none"), ("pibt", "congestion"),
-     ("primal+shield", "congestion")],
+    "planner, guidance, ranked_by",
+    [("pibt", None, "none"), ("lacam", None, "none"), ("primal+shield", None, "congestion"),
+     ("primal+shield", "none", "none"), ("pibt", "congestion", "congestion")],
 )  # fmt: skip
-def test_the_command_writes_run_json_in_movingai_coordinates(tmp_path, planner, guidance):
+def test_the_command_writes_run_json_in_movingai_coordinates(tmp_path, planner, guidance, ranked_by):
     agents = [{"start": [0, 0], "goals": [[4, 3], [0, 0]]}, {"start": [4, 0], "goals": [[0, 3]]}]
     path, grid = _task_file(tmp_path, agents)
     out = tmp_path / "run.json"
     res = primal("lifelong", "--map", str(tmp_path / "m.map"), "--tasks", str(path), "--planner", planner,
-                 "--guidance", guidance, "--no-progress", "--out", str(out))  # fmt: skip
+                 *(["--guidance", guidance] if guidance else []), "--no-progress", "--out", str(out))  # fmt: skip
     assert res.returncode == 0, res.stderr
     doc = json.loads(out.read_text())
-    assert doc["planner"] == planner and doc["guidance"] == guidance
+    assert doc["planner"] == planner and doc["guidance"] == ranked_by
     assert doc["steps"] == 20 and len(doc["paths"]) == 2
     assert all(len(p) == 21 for p in doc["paths"]) and doc["paths"][0][0] == [0, 0]
     tasks = read_tasks(path, grid)

@@ -19,7 +19,8 @@ is followed for ``--window`` steps (RHCR's rolling horizon); ``--time-limit-per-
 and a step it cannot plan in time goes to plain PIBT.
 
 ``--guidance congestion`` makes the shield of ``pibt``, ``primal+shield`` and ``primal+shield+rescue`` rank
-by distances weighted by the traffic so far (:mod:`primal.guidance`); ``none`` ranks by true distance.
+by distances weighted by the traffic so far (:mod:`primal.guidance`); ``none`` ranks by true distance.  The
+default is ``congestion`` for the policy's planners and ``none`` for ``pibt``, the plain heuristic baseline.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from .tasks import DEFAULT_DRAWN_STEPS, DrawnGoals, GoalSequences, read_tasks
 
 PLANNERS = ("primal", "primal+shield", "primal+shield+rescue", "pibt", "lacam")
 GUIDANCE = ("none", "congestion")
+SHIELD_PLANNERS = ("primal+shield", "primal+shield+rescue", "pibt")  # the planners --guidance applies to
 DEFAULT_STEP_TIME_LIMIT_S = 1.0
 
 
@@ -82,9 +84,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--guidance",
         choices=GUIDANCE,
-        default="none",
         help="the shield planners: rank by true distance (none) or by distances weighted by the traffic so far "
-        "(congestion; default none)",
+        "(congestion; default congestion, none for pibt: plain PIBT is the baseline)",
     )
     p.add_argument("--model", help="model file of the learned policy (default: the shipped model)")
     p.add_argument("--seed", type=int, default=0, help="seed of drawn starts and goals, the policy and the world")
@@ -119,8 +120,13 @@ def drawn_starts(grid: np.ndarray, agents: int, seed: int) -> list[tuple[int, in
     return [cache.cell(candidates[int(k)]) for k in picked]
 
 
+def guidance_name(args) -> str:
+    """The guidance the run's shield ranks by (see the module text)."""
+    return args.guidance or ("none" if args.planner == "pibt" else "congestion")
+
+
 def _guidance(args, grid) -> CongestionGuidance | None:
-    return CongestionGuidance(distance_cache(grid)) if args.guidance == "congestion" else None
+    return CongestionGuidance(distance_cache(grid)) if guidance_name(args) == "congestion" else None
 
 
 def _planner_factory(args, grid):
@@ -170,7 +176,7 @@ def run_document(args, grid: np.ndarray, starts, goals, steps: int) -> dict:
     h = grid.shape[0]
     doc = {
         "planner": args.planner,
-        "guidance": args.guidance,
+        "guidance": guidance_name(args) if args.planner in SHIELD_PLANNERS else "none",
         "steps": steps,
         "agents": len(starts),
         "throughput": result.throughput,
