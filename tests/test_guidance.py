@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from primal.grid import EAST, NORTH
-from primal.guidance import BASE, REMAKE_CHUNK, CongestionGuidance
+from primal.guidance import BASE, REMAKE_CHUNK, WEIGH_NEW_GOALS_CELLS, CongestionGuidance
 from primal.instances import maze_grid
 from primal.planners.astar import DistanceCache, DistanceTables
 from primal.shield import StepShield
@@ -85,10 +85,19 @@ def test_a_remake_fills_a_chunk_of_goals_a_step_and_takes_over_when_it_has_them_
     # weighted tables are in cost units (BASE a free cell), so none equals a true-distance one
     assert [not np.array_equal(a, b) for a, b in zip(first, plain)] == [True] * REMAKE_CHUNK + [False] * 10
     assert all(not np.array_equal(a, b) for a, b in zip(second, plain))
-    new_goal = len(goals)  # handed out after the remake: true distances until the next one
-    assert np.array_equal(guidance.tables([new_goal])[0], cache.tables.tables([new_goal])[0])
-    guidance.observe([(0, 0)])
+    new_goal = len(goals)  # handed out after the remake: weighted at once on a small map
     assert not np.array_equal(guidance.tables([new_goal])[0], cache.tables.tables([new_goal])[0])
+
+
+def test_a_goal_handed_out_between_remakes_on_a_big_map_ranks_by_true_distance_until_the_next():
+    cache = DistanceCache(np.zeros((50, 50), dtype=bool))  # 2,500 free cells
+    assert cache.tables.free_cells > WEIGH_NEW_GOALS_CELLS
+    guidance = CongestionGuidance(cache, refresh=1)
+    guidance.observe([(0, 0)])
+    guidance.tables([1])  # the remake takes over
+    assert np.array_equal(guidance.tables([7])[0], cache.tables.tables([7])[0])
+    guidance.observe([(0, 0)])
+    assert not np.array_equal(guidance.tables([7])[0], cache.tables.tables([7])[0])
 
 
 def test_the_shield_routes_round_the_cells_its_guidance_saw_crowded():

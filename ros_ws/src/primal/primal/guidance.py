@@ -10,8 +10,9 @@ rounded to an integer, where ``occupancy`` is the share of the steps so far
 a robot stood on the cell: a route through cells that are always taken
 counts ``1 + weight`` times its length, and robots spread over the other
 routes.  A remake fills its tables a chunk of goals a step (the others rank
-by the tables before it meanwhile, a goal handed out since then by the true
-distances), so no step pays for all of them.
+by the tables before it meanwhile), so no step pays for all of them; a goal
+handed out between remakes is weighted at once on a small map and ranks by
+true distance until the next remake on a big one, where its search is slow.
 The idea is Follower's (Skrynnik, Andreychuk, Nesterova, Yakovlev & Panov,
 "Learn to Follow", AAAI 2024), whose robots plan round the agents they have
 seen; here the authority that resolves the step keeps one count for all.
@@ -30,6 +31,9 @@ BASE = 2  # the cost of entering a cell nobody has used: integer costs between B
 DEFAULT_REFRESH = 16  # steps between remakes of the distances
 DEFAULT_WEIGHT = 4.0  # a cell held at every step costs 1 + weight times an idle one
 REMAKE_CHUNK = 32  # goals' tables a remake computes a step
+# A weighted search runs about as many rounds as the map's longest ways are long: on a 64x64 city one goal's
+# took 44 ms, so past this many free cells a new goal waits for the next remake (docs/lifelong.md).
+WEIGH_NEW_GOALS_CELLS = 2048
 
 
 class CongestionGuidance:
@@ -65,9 +69,10 @@ class CongestionGuidance:
         return np.rint(BASE * (1.0 + self.weight * share)).astype(np.int64)
 
     def tables(self, goals: Sequence[int]) -> list[np.ndarray]:
-        """Each goal's table: the remake's where it has it, else the last remake's, else (a goal handed out
-        since) the true distances.  The remake computes up to ``REMAKE_CHUNK`` of its missing goals a call and
-        takes over once it holds them all; so the weighted searches are the remakes', a chunk a step."""
+        """Each goal's table: the remake's where it has it, else the last remake's.  A goal handed out since
+        is searched in that store on a map of up to ``WEIGH_NEW_GOALS_CELLS`` free cells, and ranks by true
+        distance until the next remake on a bigger one.  The remake computes up to ``REMAKE_CHUNK`` of its
+        missing goals a call and takes over once it holds them all."""
         remake = self._remake
         if remake is not None:
             missing = [g for g in dict.fromkeys(goals) if g not in remake]
@@ -81,7 +86,8 @@ class CongestionGuidance:
                 have = [g for g in dict.fromkeys(goals) if g not in found and g in store]
                 found.update(zip(have, store.tables(have)))
         rest = [g for g in dict.fromkeys(goals) if g not in found]
-        found.update(zip(rest, self.cache.tables.tables(rest)))
+        small = self.current.free_cells <= WEIGH_NEW_GOALS_CELLS
+        found.update(zip(rest, (self.current if small else self.cache.tables).tables(rest)))
         return [found[g] for g in goals]
 
     def values(self, goals: Sequence[int], slots: np.ndarray) -> np.ndarray:
