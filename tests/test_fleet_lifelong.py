@@ -10,9 +10,11 @@ from primal.eventlog import replay
 from primal.fleet import FleetSim
 from primal.fleet_resume import fleet_at_end
 from primal.grid import DELTAS, EAST, NUM_ACTIONS, STAY, WEST
-from primal.lifelong.run import count_arrivals
+from primal.guidance import GUIDANCES, CongestionGuidance
+from primal.lifelong.run import count_arrivals, follow_goals, run_lifelong
 from primal.lifelong.tasks import DrawnGoals, GoalSequences
 from primal.planners.astar import distance_cache
+from primal.shield import StepShield
 
 CORRIDOR = np.zeros((1, 5), dtype=bool)  # 5 cells, (0, 0) .. (4, 0)
 
@@ -225,3 +227,89 @@ def test_a_physical_robot_counts_its_arrival_once_its_move_is_settled(tmp_path):
     summary.write_text(json.dumps(sim.summary()))
     report = replay(log, summary)
     assert report.ok, report.violations
+
+
+class _SameAsks:
+    """The core's step planner for the asks ``_toward_goals`` sends the sim: each agent's move down its true
+    distance map, with that ranking as its distribution, through a shield of the fleet's seed."""
+
+    def __init__(self, grid, goals, guidance):
+        self.shield = StepShield(grid, goals, seed=1, guidance=guidance)
+        self.cache = distance_cache(grid)
+        self.grid = grid
+
+    def step(self, world):
+        scores = np.zeros((world.num_agents, NUM_ACTIONS))
+        for i, (cell, goal) in enumerate(zip(world.positions.tolist(), world.goals.tolist())):
+            d = self.cache.dist(self.cache.index(tuple(goal)))
+            for a in range(NUM_ACTIONS):
+                x, y = cell[0] + int(DELTAS[a][0]), cell[1] + int(DELTAS[a][1])
+                if 0 <= x < self.grid.shape[1] and 0 <= y < self.grid.shape[0] and not self.grid[y, x]:
+                    scores[i, a] = 1.0 / (1 + d[self.cache.index((x, y))])
+        return self.shield.resolve(world.positions, scores / scores.sum(axis=1, keepdims=True), scores.argmax(1))
+
+    def after_step(self, world, arrived):
+        follow_goals(self.shield, world, arrived)
+
+
+@pytest.mark.parametrize("guidance", ["none", "congestion"])
+def test_the_sims_shield_ranks_by_congestion_guidance_as_the_core_does(guidance):
+    # Shelving with one gap in the middle and ways round: traffic through the gap costs more once counted.
+    grid = np.zeros((7, 11), dtype=bool)
+    grid[2:5, 1:10] = True
+    grid[2:5, 5] = False
+    starts = [(0, 0), (10, 0), (2, 0), (8, 0), (4, 0), (0, 6), (10, 6), (3, 6), (7, 6), (5, 6)]
+    steps = 64
+    sim = FleetSim(grid, seed=1, step_resolution="shield", guidance=guidance)
+    for i, cell in enumerate(starts):
+        sim.add_robot(f"robot_{i}", cell, cell)
+    sim.set_lifelong(DrawnGoals(grid, starts, seed=3), steps)
+    sim.start()
+    cache = distance_cache(grid)
+    paths = [[c] for c in starts]
+    while not sim.lifelong_done():
+        _toward_goals(sim, cache)
+        sim.advance()
+        for path, rid in zip(paths, sim.robot_ids):
+            path.append(sim.robots[rid].cell)
+    assert sim.summary()["guidance"] == guidance
+    runs = {
+        g: run_lifelong(
+            grid,
+            starts,
+            DrawnGoals(grid, starts, seed=3),
+            steps,
+            lambda goals, g=g: _SameAsks(grid, goals, CongestionGuidance(cache) if g == "congestion" else None),
+        ).paths
+        for g in GUIDANCES
+    }
+    assert [list(map(tuple, p)) for p in runs[guidance]] == paths
+    assert runs["none"] != runs["congestion"]  # the guidance changed the run, so the match above says something
+
+
+def test_the_congestion_count_outlives_robots_joining_and_starts_afresh_on_a_new_map():
+    grid = np.zeros((4, 6), dtype=bool)
+    sim = FleetSim(grid, seed=0, step_resolution="shield", guidance="congestion")
+    sim.add_robot("robot_0", (0, 0), (0, 0))
+    sim.set_lifelong(GoalSequences([[(5, 0), (0, 0)] * 4]), 40)
+    sim.start()
+    for _ in range(3):
+        step(sim, robot_0=EAST)
+    count = sim._shield.guidance
+    assert count is not None and count.steps == 3
+    sim.add_robot("robot_1", (5, 3), (0, 3))
+    step(sim)
+    assert sim._shield.guidance is count and count.steps == 4
+    sim.set_map(grid.copy())  # the same map: nothing changes
+    step(sim)
+    assert sim._shield.guidance is count
+    other = grid.copy()
+    other[2, 2] = True
+    sim.set_map(other)
+    step(sim)
+    assert sim._shield.guidance is not count and sim._shield.guidance.steps == 1
+
+
+def test_an_unknown_guidance_is_refused():
+    with pytest.raises(ValueError, match="guidance 'traffic' is not one of"):
+        FleetSim(CORRIDOR, step_resolution="shield", guidance="traffic")

@@ -39,6 +39,23 @@ def test_step_zero_never_counts_and_an_agent_starting_on_its_goal_counts_at_step
     assert len(res.paths[0]) == 5
 
 
+def test_an_arrival_resets_the_agents_priority_as_in_pibt():
+    # The world hands out the next goal in place; the shield must still see that the goal changed.
+    goals = GoalSequences([[(2, 0), (5, 0)], [(4, 0)]])
+    waited = []
+    planner = ShieldPlanner(CORRIDOR, goals.first_goals())
+    run_lifelong(
+        CORRIDOR,
+        [(0, 0), (3, 0)],
+        goals,
+        4,
+        lambda _: planner,
+        on_step=lambda t, w: waited.append(planner.shield.waited.tolist()),
+    )
+    # agent 0 reaches (2, 0) at step 2 and waits afresh for (5, 0)
+    assert [w[0] for w in waited] == [1, 0, 1, 2]
+
+
 def test_drawn_goals_repeat_for_a_seed_and_never_equal_the_current_cell():
     grid = maze_grid(np.random.default_rng(4), 15)
     starts = drawn_starts(grid, 20, seed=7)

@@ -212,5 +212,9 @@ def test_bad_parameters_and_maps_fail_in_one_line(ros_processes, tmp_path):
             "none.json: no such file",
         ),
         (["-p", f"map_path:={tmp_path / 'm.map'}", "-p", "lifelong:=true"], "lifelong: needs the robots of scen_path"),
+        (
+            ["-p", f"map_path:={tmp_path / 'm.map'}", "-p", "guidance:=traffic"],
+            "guidance: must be one of none, congestion or empty, got 'traffic'",
+        ),
     ]
     assert_each_fails_in_one_line(ros_processes, [SIM_NODE, "--ros-args"], runs, "sim_node")

@@ -27,6 +27,7 @@ import numpy as np
 
 from .planners.astar import DistanceCache, DistanceTables, table_values
 
+GUIDANCES = ("none", "congestion")  # the shield's rankings: true distance, or weighted by the traffic seen
 BASE = 2  # the cost of entering a cell nobody has used: integer costs between BASE and BASE * (1 + weight)
 DEFAULT_REFRESH = 16  # steps between remakes of the distances
 DEFAULT_WEIGHT = 4.0  # a cell held at every step costs 1 + weight times an idle one

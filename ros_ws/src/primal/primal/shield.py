@@ -94,7 +94,8 @@ class StepShield:
 
     def set_goals(self, goals: Sequence | np.ndarray) -> None:
         """New goals for the team (same agents); an agent whose goal changed starts waiting afresh."""
-        goals = np.asarray(goals, dtype=np.int64).reshape(-1, 2)
+        # A copy: a caller that updates its goals array in place (the world's) must still show the change here.
+        goals = np.array(goals, dtype=np.int64).reshape(-1, 2)
         if len(goals) != len(self.waited):
             raise ValueError(f"{len(goals)} goals for a team of {len(self.waited)}")
         old = getattr(self, "goals", None)

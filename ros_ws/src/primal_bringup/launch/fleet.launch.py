@@ -52,6 +52,7 @@ ARGUMENTS = {
         SIM_NODE["step_resolution"].description
         + f" (empty: shield with planner pibt, else {SIM_NODE['step_resolution'].default})",
     ),
+    "guidance": ("", SIM_NODE["guidance"].description),
     "planner": ("primal", POLICY["planner"].description),
     "fleet_planner": (
         "false",
@@ -104,6 +105,7 @@ def _nodes(context):
         event_log_path=arg["event_log"],
         step_timeout_s=float(arg["step_timeout"]),
         step_resolution=arg["step_resolution"],
+        guidance=arg["guidance"],
         planner=arg["planner"],
         physical=int(arg["physical"]),
         rescue=arg["rescue"].lower() in ("true", "1"),

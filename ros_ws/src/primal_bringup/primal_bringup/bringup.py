@@ -47,6 +47,7 @@ import time
 from primal.errors import InputError
 from primal.files import write_atomic
 from primal.fleet import STEP_RESOLUTIONS, robots_from_scen, scen_robot_ids
+from primal.guidance import GUIDANCES
 from primal.lifelong.tasks import read_tasks
 from primal.occupancy import load_map
 from primal_bringup.supervisor import EventLogTail, RespawnPolicy, Supervisor
@@ -86,6 +87,7 @@ def node_parameters(
     event_log_path: str = "",
     step_timeout_s: float = SIM_NODE["step_timeout_s"].default,
     step_resolution: str = "",
+    guidance: str = "",
     planner: str = "primal",
     wait_for_planners_s: float = WAIT_FOR_PLANNERS_S,
     rescue: bool = False,
@@ -111,7 +113,8 @@ def node_parameters(
     The first ``physical`` robots get ``emulated_agv_<robot_id>`` and
     ``agv_bridge_<robot_id>`` nodes (executables: :func:`node_executable`).
     ``planner`` is the planners' (POLICY's ``planner``); ``step_resolution`` empty: ``shield`` for the ``pibt``
-    planner (under which it is PIBT), else the sim's default.
+    planner (under which it is PIBT), else the sim's default; ``guidance`` empty: the sim's (congestion in a
+    lifelong scene).
     With ``recorded`` the sim's step 1 waits for ``fleet_viz`` too (the recording starts at state 0).
     A lifelong scene takes its robots from ``tasks_path`` (in place of ``scen_path``), or, with
     ``lifelong``, draws goals for the scenario's; ``lifelong_steps`` 0: the sim's default length.
@@ -145,6 +148,8 @@ def node_parameters(
         step_resolution = "shield" if planner == "pibt" else SIM_NODE["step_resolution"].default
     if step_resolution not in STEP_RESOLUTIONS:
         raise InputError("--step-resolution", f"must be one of {', '.join(STEP_RESOLUTIONS)}, got {step_resolution!r}")
+    if guidance and guidance not in GUIDANCES:
+        raise InputError("--guidance", f"must be one of {', '.join(GUIDANCES)}, got {guidance!r}")
     policy = {
         "planner": planner,
         "model_path": model_path,
@@ -166,6 +171,7 @@ def node_parameters(
             ),
             "seed": seed,
             "step_resolution": step_resolution,
+            "guidance": guidance,
             "max_steps": max_steps,
             "summary_path": summary_path,
             "event_log_path": event_log_path,
@@ -362,6 +368,13 @@ def build_parser() -> argparse.ArgumentParser:
         "the planners decide to match",
     )
     p.add_argument(
+        "--guidance",
+        choices=GUIDANCES,
+        default="",
+        help="the shield's ranking: congestion (distances weighted by the traffic so far) or none (true distance); "
+        "default congestion in a lifelong scene, else none",
+    )
+    p.add_argument(
         "--planner",
         choices=PLANNERS,
         default="primal",
@@ -521,6 +534,7 @@ def main(argv=None) -> int:
                 event_log_path=event_log,
                 step_timeout_s=args.step_timeout,
                 step_resolution=args.step_resolution,
+                guidance=args.guidance,
                 planner=args.planner,
                 wait_for_planners_s=args.wait_for_planners,
                 rescue=args.rescue,

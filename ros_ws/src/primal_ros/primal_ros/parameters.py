@@ -115,6 +115,11 @@ SIM_NODE = {
         "by one in a random order, a move into an occupied cell fails) or shield (the collision "
         "shield: one conflict-free joint move from every robot's move and distribution)",
     ),
+    "guidance": Param(
+        "",
+        "the shield's ranking (step_resolution shield): congestion (distances weighted by the traffic so far, "
+        "remade every 16 steps) or none (true distance); empty: congestion in a lifelong run, else none",
+    ),
     "step_timeout_s": Param(
         1.0, "longest wait for the robots' moves of a step; a missing move is STAY", **_NON_NEGATIVE
     ),

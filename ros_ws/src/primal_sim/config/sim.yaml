@@ -11,6 +11,7 @@
     fleet_path: ""            # fleet YAML (robots: robot_id, kind, cell, goal) to spawn robots from
     seed: 0                   # seed of the order the moves of a step execute in
     step_resolution: random_order  # random_order (the paper's rule) or shield (one conflict-free joint move from every robot's move and distribution)
+    guidance: ""              # the shield's ranking: congestion (distances weighted by the traffic so far) or none (true distance); empty: congestion in a lifelong run, else none
     step_timeout_s: 1.0       # longest wait for a step's moves; a missing move is STAY
     step_period_s: 0.0        # shortest time between two steps
     stale_after_missing: 3    # a robot whose planner sent no move this many steps in a row shows STALE until it answers; 0: never

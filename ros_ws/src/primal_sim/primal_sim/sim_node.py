@@ -21,6 +21,8 @@ A lifelong run (``tasks_path``, a task file's robots and goal sequences; or
 or fleet_path) hands every robot that arrives its next goal
 (:meth:`primal.fleet.FleetSim.set_lifelong`) and ends after
 ``lifelong_steps``; ``fleet/append_goals`` appends to a robot's goal queue.
+Under ``step_resolution: shield`` a lifelong run's shield ranks by congestion
+guidance (:mod:`primal.guidance`) unless ``guidance`` says none.
 
 Physical robots (kind physical) whose ``agv_bridge`` reports on
 ``<robot_id>/report`` confirm their moves: after resolving a step the sim
@@ -71,6 +73,7 @@ from primal.fleet import (
     scen_robot_ids,
 )
 from primal.fleet_resume import fleet_at_end, last_process_seq, map_at_end
+from primal.guidance import GUIDANCES
 from primal.lifelong.tasks import DEFAULT_DRAWN_STEPS, DrawnGoals, GoalSequences, read_tasks
 from primal.occupancy import load_map
 from primal.step_clock import StepClock, Tick
@@ -134,6 +137,7 @@ class SimNode(Node):
             seed=p["seed"],
             step_resolution=p["step_resolution"],
             stale_after_missing=p["stale_after_missing"],
+            guidance=self._guidance(p),
         )
         specs = []  # (spec, the file it came from)
         if p["scen_path"]:
@@ -253,9 +257,17 @@ class SimNode(Node):
         cells = [c for r in robots for c in (r.cell, r.goal)]
         h, w = max([grid.shape[0]] + [c[1] + 1 for c in cells]), max([grid.shape[1]] + [c[0] + 1 for c in cells])
         self.sim = FleetSim(
-            np.zeros((h, w), dtype=bool), seed=self.params["seed"], step_resolution=self.params["step_resolution"]
+            np.zeros((h, w), dtype=bool),
+            seed=self.params["seed"],
+            step_resolution=self.params["step_resolution"],
+            guidance=self._guidance(self.params),
         )
         return grid_map
+
+    @staticmethod
+    def _guidance(p: dict) -> str:
+        """The shield's ranking: the parameter, else congestion in a lifelong run (as ``primal lifelong``)."""
+        return p["guidance"] or ("congestion" if p["tasks_path"] or p["lifelong"] else "none")
 
     @staticmethod
     def _check_parameters(p: dict) -> None:
@@ -277,6 +289,8 @@ class SimNode(Node):
             raise InputError(
                 "step_resolution", f"must be one of {', '.join(STEP_RESOLUTIONS)}, got {p['step_resolution']!r}"
             )
+        if p["guidance"] and p["guidance"] not in GUIDANCES:
+            raise InputError("guidance", f"must be one of {', '.join(GUIDANCES)} or empty, got {p['guidance']!r}")
 
     # --- moves and steps ----------------------------------------------------------
     def _subscribe(self, robot_id: str) -> None:

@@ -10,8 +10,10 @@ import numpy as np
 from ..errors import InputError
 from ..eventlog import SCHEMA, grid_rows
 from ..grid import ACTION_NAMES, DELTAS, NUM_ACTIONS, STAY, Cell
+from ..guidance import GUIDANCES, CongestionGuidance
 from ..instances import connected_components
 from ..lifelong.tasks import GoalSource
+from ..planners.astar import distance_cache
 from ..shield import StepShield
 from ..world import GridWorld
 from .records import (
@@ -41,7 +43,10 @@ class FleetSim:
     first in its ranking.  Robots whose move is missing, held robots and
     physical robots (they only ever make the move they asked for, and only
     into a cell free once the others have moved) are fixed obstacles to it;
-    robots under rescue make their planned moves.
+    robots under rescue make their planned moves.  With ``guidance``
+    "congestion" the shield ranks by distances weighted by the traffic so far
+    (:mod:`primal.guidance`), as ``primal lifelong`` does; the count starts
+    afresh on a new map.
 
     Lifelong mode (:meth:`set_lifelong`) applies POGEMA's rule, as
     :func:`primal.lifelong.run.run_lifelong` does: a robot on its goal after
@@ -60,17 +65,23 @@ class FleetSim:
         seed: int | None = None,
         step_resolution: str = "random_order",
         stale_after_missing: int = 0,
+        guidance: str = "none",
     ):
         """``stale_after_missing``: a robot whose move is missing this many steps in a row shows STALE
-        until its planner answers (a planner cut off or dead; 0: never)."""
+        until its planner answers (a planner cut off or dead; 0: never).  ``guidance``: the shield's
+        ranking, one of :data:`primal.guidance.GUIDANCES`."""
         if step_resolution not in STEP_RESOLUTIONS:
             raise ValueError(f"step_resolution {step_resolution!r} is not one of {STEP_RESOLUTIONS}")
+        if guidance not in GUIDANCES:
+            raise ValueError(f"guidance {guidance!r} is not one of {GUIDANCES}")
         self.grid = np.asarray(grid, dtype=bool)
         self.seed = seed
         self.step_resolution = step_resolution
         self.stale_after_missing = stale_after_missing
         self._shield: StepShield | None = None  # rebuilt when the robots or the map change
         self._shield_ids: list[str] = []
+        self.guidance = guidance
+        self._congestion: CongestionGuidance | None = None  # the traffic count on the current map
         self.world = GridWorld(self.grid, [], [], rng=np.random.default_rng(seed))
         self._ids: list[str] = []  # world agent index -> robot id
         self.robots: dict[str, Robot] = {}
@@ -527,11 +538,15 @@ class FleetSim:
         goals = [self.robots[rid].goal for rid in ids]
         if self._shield is None or self._shield_ids != ids or self._shield.grid is not self.world.grid:
             waited = dict(zip(self._shield_ids, self._shield.waited)) if self._shield is not None else {}
+            if self.guidance == "congestion" and (self._shield is None or self._shield.grid is not self.world.grid):
+                # Robots joining or leaving keep the count; a new map starts one.
+                self._congestion = CongestionGuidance(distance_cache(self.world.grid))
             self._shield = StepShield(
                 self.world.grid,
                 goals,
                 seed=0 if self.seed is None else self.seed,
                 waited=[waited.get(rid, 0) for rid in ids],
+                guidance=self._congestion,
             )
             self._shield_ids = list(ids)
         elif any(tuple(g) != tuple(map(int, h)) for g, h in zip(goals, self._shield.goals)):
@@ -828,6 +843,8 @@ class FleetSim:
             "solved": solved,
             "steps": self.step,
             "seed": self.seed,
+            "step_resolution": self.step_resolution,
+            "guidance": self.guidance if self.step_resolution == "shield" else "none",
             "on_goal": sum(r["on_goal"] for r in robots),
             "num_robots": len(robots),
             # MAPF costs, counting from step 0 even for robots that joined later.

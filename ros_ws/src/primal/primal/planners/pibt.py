@@ -131,7 +131,8 @@ class PIBT:
 
     def _ranked(self, i: int, v: int) -> list[int]:
         """Agent ``i``'s candidate cells from ``v``: closer to its goal first, then staying, then
-        farther; among equals, cells nobody stands on first, the rest in random order.  An agent
+        farther, each class nearest first; among equals, cells nobody stands on first, the rest in random
+        order.  An agent
         with :attr:`preferences` of its own takes those instead."""
         own = self.preferences[i] if self.preferences is not None else None
         if own is not None:
@@ -141,12 +142,16 @@ class PIBT:
         nb = self.nbrs[v]
         closer = [u for u in nb if d[slot[u]] < dv]
         farther = [u for u in nb if d[slot[u]] >= dv]
+        # Nearest first: on weighted tables (congestion guidance) neighbours differ by more than one step.  On
+        # true distances every neighbour of a class is as far, and the stable sort keeps the tie-break.
         if len(closer) > 1:
             self._tie_break(closer)
+            closer.sort(key=lambda u: d[slot[u]])
         closer.append(v)
         if farther:
             if len(farther) > 1:
                 self._tie_break(farther)
+                farther.sort(key=lambda u: d[slot[u]])
             closer.extend(farther)
         return closer
 
