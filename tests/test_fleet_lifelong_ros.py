@@ -67,6 +67,8 @@ def test_a_lifelong_scene_counts_every_arrival_the_log_records(ros_node, ros_exe
     assert per_robot == {rid: sum(a["robot_id"] == rid for a in arrivals) for rid in per_robot}
     assert summary["goals_reached"] == len(arrivals) > 0 and summary["throughput"] == len(arrivals) / STEPS
     assert summary["missing_moves"] == 0 and summary["rejected_moves"] == 0
+    # The stand-in's scene steps through the shield, which ranks by congestion guidance in a lifelong run.
+    assert (summary["step_resolution"], summary["guidance"]) == ("shield", "congestion")
     assert f"{len(arrivals)} goals reached" in proc.stdout()
     events = [json.loads(line) for line in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
     assert [e["goals"] for e in events if e["event"] == "append_goals"] == [[{"x": 3, "y": 3}]]
