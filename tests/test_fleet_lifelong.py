@@ -158,14 +158,12 @@ def _toward_goals(sim, cache):
         sim.submit_move(rid, sim.step + 1, int(scores.argmax()), probabilities=list(scores / scores.sum()))
 
 
-def test_arrivals_agree_with_the_lifelong_rule_and_the_log_replays(tmp_path):
-    grid = np.zeros((6, 6), dtype=bool)
-    grid[2, 1:5] = True
-    starts = [(0, 0), (5, 5), (0, 5), (5, 0)]
-    sim = FleetSim(grid, seed=1, step_resolution="shield")
+def _drive_lifelong(grid, starts, goals, steps, guidance="none"):
+    """A shielded lifelong run of robots ``robot_<i>`` sending ``_toward_goals``'s asks; the sim and the paths."""
+    sim = FleetSim(grid, seed=1, step_resolution="shield", guidance=guidance)
     for i, cell in enumerate(starts):
         sim.add_robot(f"robot_{i}", cell, cell)
-    sim.set_lifelong(DrawnGoals(grid, starts, seed=7), 40)
+    sim.set_lifelong(goals, steps)
     sim.start()
     cache = distance_cache(grid)
     paths = [[c] for c in starts]
@@ -174,6 +172,14 @@ def test_arrivals_agree_with_the_lifelong_rule_and_the_log_replays(tmp_path):
         sim.advance()
         for path, rid in zip(paths, sim.robot_ids):
             path.append(sim.robots[rid].cell)
+    return sim, paths
+
+
+def test_arrivals_agree_with_the_lifelong_rule_and_the_log_replays(tmp_path):
+    grid = np.zeros((6, 6), dtype=bool)
+    grid[2, 1:5] = True
+    starts = [(0, 0), (5, 5), (0, 5), (5, 0)]
+    sim, paths = _drive_lifelong(grid, starts, DrawnGoals(grid, starts, seed=7), 40)
     reached = [sim.robots[rid].goals_reached for rid in sim.robot_ids]
     assert reached == count_arrivals(paths, DrawnGoals(grid, starts, seed=7)) and sum(reached) > 4
     log, summary = tmp_path / "events.jsonl", tmp_path / "summary.json"
@@ -260,18 +266,8 @@ def test_the_sims_shield_ranks_by_congestion_guidance_as_the_core_does(guidance)
     grid[2:5, 5] = False
     starts = [(0, 0), (10, 0), (2, 0), (8, 0), (4, 0), (0, 6), (10, 6), (3, 6), (7, 6), (5, 6)]
     steps = 64
-    sim = FleetSim(grid, seed=1, step_resolution="shield", guidance=guidance)
-    for i, cell in enumerate(starts):
-        sim.add_robot(f"robot_{i}", cell, cell)
-    sim.set_lifelong(DrawnGoals(grid, starts, seed=3), steps)
-    sim.start()
+    sim, paths = _drive_lifelong(grid, starts, DrawnGoals(grid, starts, seed=3), steps, guidance=guidance)
     cache = distance_cache(grid)
-    paths = [[c] for c in starts]
-    while not sim.lifelong_done():
-        _toward_goals(sim, cache)
-        sim.advance()
-        for path, rid in zip(paths, sim.robot_ids):
-            path.append(sim.robots[rid].cell)
     assert sim.summary()["guidance"] == guidance
     runs = {
         g: run_lifelong(
