@@ -8,7 +8,9 @@ import pytest
 from primal.grid import EAST, NORTH
 from primal.guidance import BASE, REMAKE_CHUNK, WEIGH_NEW_GOALS_CELLS, CongestionGuidance
 from primal.instances import maze_grid
+from primal.planners import lacam
 from primal.planners.astar import DistanceCache, DistanceTables
+from primal.plans import validate_plan
 from primal.shield import StepShield
 
 
@@ -119,3 +121,40 @@ def test_the_shield_routes_round_the_cells_its_guidance_saw_crowded():
         guided._pibt.rng.seed(seed)  # the plain shield's tie between the two ways is random
         actions, _ = guided.resolve([start], None)
         assert actions[0] == NORTH, "the guided shield took the crowded way"
+
+
+def test_a_step_numbered_twice_is_counted_once():
+    guidance = CongestionGuidance(DistanceCache(np.zeros((3, 3), dtype=bool)), refresh=8)
+    for step in (1, 1, 2):  # two shields sharing the guidance advance on step 1
+        guidance.observe([(0, 0)], step)
+    guidance.observe([(0, 0)])  # unnumbered: always counted
+    assert guidance.steps == 3 and guidance.occupancy[0] == 3
+
+
+def test_pibt_ranks_a_class_nearest_first_on_weighted_tables():
+    # From (0, 0) of an open 3x3 to the corner (2, 2): east and north are both closer, but robots were seen
+    # on (1, 1) and (2, 0) one step in eight, which makes every way on from the east cost one more.
+    cache = DistanceCache(np.zeros((3, 3), dtype=bool))
+    guidance = CongestionGuidance(cache, refresh=8)
+    guidance.observe([(1, 1), (2, 0)])
+    for _ in range(7):
+        guidance.observe([])
+    assert guidance.costs()[[4, 2]].tolist() == [BASE + 1, BASE + 1]
+    east, north = guidance.values([8, 8], np.array([cache.tables.slot[1], cache.tables.slot[3]]))
+    assert east == north + 1 and east < guidance.values([8], np.array([cache.tables.slot[0]]))[0]
+    shield = StepShield(np.zeros((3, 3), dtype=bool), [(2, 2)], seed=0, patience=0, guidance=guidance)
+    for seed in range(8):
+        shield._pibt.rng.seed(seed)
+        assert shield.resolve([(0, 0)], None)[0][0] == NORTH
+
+
+def test_lacam_plans_on_the_guidance_tables():
+    grid = maze_grid(np.random.default_rng(2), 11)
+    cache = DistanceCache(grid)
+    free = [cache.cell(v) for v in range(cache.size) if cache.free[v]]
+    starts, goals = free[:6], free[-6:]
+    guidance = CongestionGuidance(cache, refresh=1)
+    guidance.observe(free[6:20])
+    res = lacam.plan(grid, starts, goals, time_limit=10.0, rotations=False, tables=guidance)
+    assert res.solved
+    validate_plan(grid, starts, goals, res.paths)

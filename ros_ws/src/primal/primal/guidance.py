@@ -55,9 +55,16 @@ class CongestionGuidance:
         self.slot = cache.tables.slot
         self.current: DistanceTables = cache.tables  # the true distances until the first remake
         self._remake: DistanceTables | None = None  # being filled since the last refresh
+        self._counted: int | None = None  # the last step observed, where the caller numbers them
 
-    def observe(self, positions: Sequence | np.ndarray) -> None:
-        """Count one executed step's cells ((x, y) each); every ``refresh`` steps, start a remake of the tables."""
+    def observe(self, positions: Sequence | np.ndarray, step: int | None = None) -> None:
+        """Count one executed step's cells ((x, y) each); every ``refresh`` steps, start a remake of the tables.
+        ``step``, the world's step number, makes a second call for the same step a no-op (two shields, the
+        policy's and a rescue's, share one guidance)."""
+        if step is not None:
+            if step == self._counted:
+                return
+            self._counted = step
         pos = np.asarray(positions, dtype=np.int64).reshape(-1, 2)
         np.add.at(self.occupancy, pos[:, 1] * self.cache.width + pos[:, 0], 1)
         self.steps += 1

@@ -168,13 +168,14 @@ class StepShield:
             return None
         return actions, exec_order
 
-    def advance(self, positions: Sequence | np.ndarray) -> None:
-        """Count one executed step (the shield's or anyone's, e.g. a rescue's) from the cells it left the team in."""
+    def advance(self, positions: Sequence | np.ndarray, step: int | None = None) -> None:
+        """Count one executed step (the shield's or anyone's, e.g. a rescue's) from the cells it left the team in;
+        ``step``, its number, lets shields that share a guidance count it once there."""
         pos = np.asarray(positions, dtype=np.int64).reshape(-1, 2)
         on_goal = np.all(pos == self.goals, axis=1)
         self.waited = np.where(on_goal, 0, self.waited + 1)
         if self.guidance is not None:
-            self.guidance.observe(pos)
+            self.guidance.observe(pos, step)
 
     def _rank(self, pos: np.ndarray, probabilities, chosen, held: dict[int, int]) -> list[list[int] | None]:
         """Each agent's candidate cells, best first, or None (rank by true distance, as PIBT) where it has no

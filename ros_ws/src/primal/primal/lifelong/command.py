@@ -149,7 +149,7 @@ def _planner_factory(args, grid):
         guidance = None if patience is None else _guidance(args, grid)
         planner = PolicyPlanner(runner, grid, goals, patience, args.seed, guidance)
         if args.planner == "primal+shield+rescue":
-            rescue = WindowPlanner(grid, goals, args.window, args.time_limit_per_step, args.seed)
+            rescue = WindowPlanner(grid, goals, args.window, args.time_limit_per_step, args.seed, guidance)
             planner = RescuedPlanner(planner, rescue, grid, args.stall_steps)
         made.append(planner)
         return planner

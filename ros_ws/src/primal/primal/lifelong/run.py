@@ -77,7 +77,7 @@ class ShieldPlanner:
 
 def follow_goals(shield: StepShield, world: GridWorld, arrived: np.ndarray) -> None:
     """Count the executed step in ``shield`` (on the goals it was decided for), then give it the new goals."""
-    shield.advance(world.positions)
+    shield.advance(world.positions, world.t)
     if len(arrived):
         shield.set_goals(world.goals)
 
@@ -90,12 +90,19 @@ class WindowPlanner:
     solution) leaves the step to plain PIBT."""
 
     def __init__(
-        self, grid: np.ndarray, goals: Sequence[Cell], window: int = DEFAULT_WINDOW, time_limit: float = 1.0, seed=0
+        self,
+        grid: np.ndarray,
+        goals: Sequence[Cell],
+        window: int = DEFAULT_WINDOW,
+        time_limit: float = 1.0,
+        seed=0,
+        guidance: CongestionGuidance | None = None,
     ):
         if window < 1:
             raise ValueError(f"window must be at least 1, got {window}")
         self.window, self.time_limit, self.seed = window, time_limit, seed
-        self.fallback = ShieldPlanner(grid, goals, seed)
+        self.guidance = guidance
+        self.fallback = ShieldPlanner(grid, goals, seed, guidance)
         self._plan: list[list[Cell]] = []  # configurations, the first one the cells the plan starts from
         self._goals = np.zeros((0, 2), dtype=np.int64)  # the goals it was planned for
         self._at = 0
@@ -109,7 +116,13 @@ class WindowPlanner:
         here = [(int(x), int(y)) for x, y in world.positions]
         goals = distinct_goals(world.grid, here, [(int(x), int(y)) for x, y in world.goals])
         res = lacam.plan(
-            world.grid, here, goals, time_limit=self.time_limit, seed=self.seed + self.plans, rotations=False
+            world.grid,
+            here,
+            goals,
+            time_limit=self.time_limit,
+            seed=self.seed + self.plans,
+            rotations=False,
+            tables=self.guidance,
         )
         self.plans += 1
         self._at = 0

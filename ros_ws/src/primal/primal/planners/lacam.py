@@ -78,6 +78,7 @@ def plan(
     seed: int = 0,
     swap: bool = True,
     rotations: bool = True,
+    tables=None,
     **_opts,
 ) -> PlanResult:
     """A plan for every agent (not optimal), ``no_solution`` or ``timeout`` within ``time_limit`` s.
@@ -85,7 +86,9 @@ def plan(
     ``seed`` drives tie-breaking and the order of low-level constraints;
     ``swap`` enables PIBT's swap technique; ``rotations=False`` forbids
     cyclic moves (for execution in PRIMAL's gridworld).  ``expanded`` counts
-    configurations generated.
+    configurations generated.  ``tables`` (an object with ``tables(goals)``, as
+    :class:`~primal.guidance.CongestionGuidance`) gives the distances PIBT ranks
+    by and the search's priorities start from; default the map's true distances.
     """
     budget = Budget(time_limit)
     grid = np.asarray(grid, dtype=bool)
@@ -105,7 +108,7 @@ def plan(
     paths: list[list] = [[] for _ in s]
     expanded = 0
     try:
-        dists = distance_views(cache, g, budget)
+        dists = distance_views(cache, g, budget) if tables is None else [t.data for t in tables.tables(g)]
         for members in sorted(regions.values(), key=len):
             explored: dict[bytes, _Node] = {}
             sub_goals = [g[i] for i in members]
