@@ -11,7 +11,10 @@ goal for that many steps without coming closer to it than ever before (since
 its goal was set, :class:`primal.rescue.Progress` in its ``agent`` mode) is
 handed to LaCAM's rolling-horizon plan (:class:`~primal.lifelong.run.WindowPlanner`)
 for ``stall_steps // 2`` steps, then back to the policy, with every agent's
-LSTM state reset (the planned steps were not the policy's).
+LSTM state reset (the planned steps were not the policy's).  With congestion
+guidance the rescue plans on the guidance's tables, the ones the shield ranks
+by, so a rescue does not send the team back into the jams the guidance routes
+round.
 """
 
 from __future__ import annotations

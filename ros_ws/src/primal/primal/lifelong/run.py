@@ -87,7 +87,8 @@ class WindowPlanner:
     (RHCR's rolling horizon).  An agent that arrives in between leaves the plan: plain PIBT moves it towards its
     next goal around the planned agents, whose moves are fixed (the shield's planned moves).  A step the shield
     cannot fit round the plan is replanned at once; a plan that fails in ``time_limit`` seconds (or has no
-    solution) leaves the step to plain PIBT."""
+    solution) leaves the step to plain PIBT.  With ``guidance`` LaCAM and PIBT rank by its congestion-weighted
+    distances."""
 
     def __init__(
         self,
