@@ -52,7 +52,7 @@ import numpy as np
 
 from .grid import DELTAS, NUM_ACTIONS, STAY, Actions
 from .guidance import CongestionGuidance
-from .planners.astar import DistanceTables, distance_cache
+from .planners.astar import DistanceTables, distance_cache, table_values
 from .planners.pibt import PIBT, leader_first_order
 
 DEFAULT_PATIENCE = 8  # steps off its goal after which an agent ranks by true distance
@@ -146,9 +146,11 @@ class StepShield:
         config = (pos[:, 1] * w + pos[:, 0]).tolist()
         held = {int(i): config[int(i)] for i in fixed}
         held.update({int(i): int(c[1]) * w + int(c[0]) for i, c in (planned or {}).items()})
-        self._pibt.dists = [t.data for t in self.tables.tables(self._pibt.goals)]
+        # One fetch a step: a guidance's remake computes a chunk of its tables on each.
+        tables = self.tables.tables(self._pibt.goals)
+        self._pibt.dists = [t.data for t in tables]
         try:
-            self._pibt.preferences = self._rank(pos, probabilities, chosen, held)
+            self._pibt.preferences = self._rank(pos, probabilities, chosen, held, tables)
             order = np.argsort(-self.priorities(), kind="stable").tolist()
             nxt = self._pibt.step(config, order, sorted(held.items()))
         finally:
@@ -177,13 +179,16 @@ class StepShield:
         if self.guidance is not None:
             self.guidance.observe(pos, step)
 
-    def _rank(self, pos: np.ndarray, probabilities, chosen, held: dict[int, int]) -> list[list[int] | None]:
+    def _rank(
+        self, pos: np.ndarray, probabilities, chosen, held: dict[int, int], tables: Sequence[np.ndarray]
+    ) -> list[list[int] | None]:
         """Each agent's candidate cells, best first, or None (rank by true distance, as PIBT) where it has no
         usable preference, has waited ``patience`` steps, or is on its goal and not confident of a move.
 
         A move the agent is confident of (its chosen action, else its likeliest, holding half of its
         probability or more) comes first; then PIBT's classes, cells closer to the goal, staying, cells
-        farther, each ordered by the agent's probabilities (true distance breaking ties)."""
+        farther, each ordered by the agent's probabilities (true distance breaking ties).  ``tables``: each
+        agent's table of the distances the shield ranks by."""
         n = len(pos)
         prefs: list[list[int] | None] = [None] * n
         if probabilities is None or self.patience == 0:
@@ -208,8 +213,7 @@ class StepShield:
         inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
         v = np.where(inside, y * w + x, 0)
         ok = inside & ~self.grid.ravel()[v]
-        tables = self.tables
-        d = tables.values(self._goal_cells[rows], tables.slot[v])
+        d = table_values([tables[i] for i in rows.tolist()], self.tables.slot[v])
         action = np.arange(NUM_ACTIONS)
         sure = confident[rows, None] & (action == first[rows, None])
         rank = np.select([sure, d < d[:, STAY, None], action == STAY], [0, 1, 2], 3)
