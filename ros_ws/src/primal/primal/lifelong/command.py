@@ -20,7 +20,8 @@ and a step it cannot plan in time goes to plain PIBT.
 
 ``--guidance congestion`` makes the shield of ``pibt``, ``primal+shield`` and ``primal+shield+rescue`` rank
 by distances weighted by the traffic so far (:mod:`primal.guidance`), and the rescue's LaCAM plan on them;
-``none`` ranks by true distance.  The default is ``congestion`` for the policy's planners and ``none`` for ``pibt``, the plain heuristic baseline.
+``none`` ranks by true distance.  The default is ``congestion`` for the policy's planners and ``none`` for
+``pibt``, the plain heuristic baseline.
 """
 
 from __future__ import annotations
