@@ -28,7 +28,7 @@ def _dijkstra(cache: DistanceCache, costs: np.ndarray, goal: int) -> dict[int, i
     return best
 
 
-@pytest.mark.parametrize("cheapest", [1, 3])  # the search settles every entry below the lowest + cheapest at once
+@pytest.mark.parametrize("cheapest", [1, 3])  # the search expands a window of costs a multiple of the cheapest
 def test_weighted_tables_hold_the_cheapest_cost_and_unit_costs_are_the_true_distances(cheapest):
     grid = maze_grid(np.random.default_rng(4), 15)
     cache = DistanceCache(grid)

@@ -71,11 +71,15 @@ def test_drawn_goals_repeat_for_a_seed_and_never_equal_the_current_cell():
         here = nxt
 
 
-@pytest.mark.parametrize("window", [None, 1, 16])
-def test_paths_are_valid_and_the_count_replays_from_them(window):
+@pytest.mark.parametrize("search,window", [(None, None), ("lacam", 1), ("lacam", 16), ("lns", 1), ("lns", 4)])
+def test_paths_are_valid_and_the_count_replays_from_them(search, window):
     grid = maze_grid(np.random.default_rng(1), 13)
     starts = drawn_starts(grid, 24, seed=2)
-    factory = _pibt(grid) if window is None else (lambda goals: WindowPlanner(grid, goals, window=window))
+    factory = (
+        _pibt(grid)
+        if search is None
+        else (lambda goals: WindowPlanner(grid, goals, window=window, time_limit=0.2, search=search))
+    )
     res = run_lifelong(grid, starts, DrawnGoals(grid, starts, 5), 60, factory)
     validate_moves(grid, starts, res.paths)
     assert all(len(p) == 61 for p in res.paths)
@@ -129,7 +133,8 @@ def test_the_policy_follows_changing_goals_under_both_step_rules():
     made = []
 
     def rescued(goals):
-        made.append(RescuedPlanner(PolicyPlanner(runner, grid, goals, 8), WindowPlanner(grid, goals), grid, 4))
+        rescue = WindowPlanner(grid, goals, time_limit=0.2, search="lns")
+        made.append(RescuedPlanner(PolicyPlanner(runner, grid, goals, 8), rescue, grid, 4))
         return made[-1]
 
     res = run_lifelong(grid, starts, DrawnGoals(grid, starts, 1), 40, rescued)
@@ -196,7 +201,7 @@ def test_an_unreachable_goal_is_named(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "planner, guidance, ranked_by",
-    [("pibt", None, "none"), ("lacam", None, "none"), ("primal+shield", None, "congestion"),
+    [("pibt", None, "none"), ("lacam", None, "none"), ("lns", None, "none"), ("primal+shield", None, "congestion"),
      ("primal+shield", "none", "none"), ("pibt", "congestion", "congestion")],
 )  # fmt: skip
 def test_the_command_writes_run_json_in_movingai_coordinates(tmp_path, planner, guidance, ranked_by):

@@ -1,7 +1,7 @@
 """``primal lifelong``: run a team for a fixed number of steps, each agent handed its next goal on arrival.
 
     primal lifelong --map FILE.map (--tasks TASKS.json | --agents N) [--steps T]
-                    --planner {primal,primal+shield,primal+shield+rescue,pibt,lacam}
+                    --planner {primal,primal+shield,primal+shield+rescue,pibt,lacam,lns}
                     [--time-limit-per-step S] [--window W] [--stall-steps S] [--shield-patience STEPS]
                     [--guidance {none,congestion}] [--model PATH] [--seed K] [--no-progress] --out RUN.json
 
@@ -14,14 +14,16 @@ and the planner, before step 1), ``step_time_ms`` (``median``, ``p95``, ``max``)
 The paths pass the plan validator's move rules before they are written; the exit status is 0 whenever the
 planner ran.
 
-``lacam`` is the centralized reference: LaCAM plans the current goals from the current cells and its plan
-is followed for ``--window`` steps (RHCR's rolling horizon); ``--time-limit-per-step`` bounds each call,
-and a step it cannot plan in time goes to plain PIBT.
+``lacam`` and ``lns`` are the centralized references (RHCR's rolling horizon): LaCAM plans the current
+goals from the current cells, or windowed MAPF-LNS plans the team's next steps (PIBT's plan, improved by
+large neighbourhood search, WPPL's scheme), and the plan is followed for ``--window`` steps (16 and 4);
+``--time-limit-per-step`` bounds each LaCAM call (a step it cannot plan in time goes to plain PIBT) and
+half of it goes to each LNS search.  The rescue of ``primal+shield+rescue`` is the LNS's.
 
 ``--guidance congestion`` makes the shield of ``pibt``, ``primal+shield`` and ``primal+shield+rescue`` rank
-by distances weighted by the traffic so far (:mod:`primal.guidance`), and the rescue's LaCAM plan on them;
-``none`` ranks by true distance.  The default is ``congestion`` for the policy's planners and ``none`` for
-``pibt``, the plain heuristic baseline.
+by distances weighted by the traffic so far (:mod:`primal.guidance`), and the rescue's first plan rank by
+them; ``none`` ranks by true distance.  The default is ``congestion`` for the policy's planners and ``none``
+for ``pibt``, the plain heuristic baseline.
 """
 
 from __future__ import annotations
@@ -41,10 +43,10 @@ from ..planners.astar import distance_cache
 from ..plans import validate_moves
 from ..rescue import DEFAULT_STALL_STEPS
 from ..solve import add_shield_patience
-from .run import DEFAULT_WINDOW, LifelongResult, ShieldPlanner, WindowPlanner, run_lifelong
+from .run import DEFAULT_WINDOWS, WINDOW_SEARCHES, LifelongResult, ShieldPlanner, WindowPlanner, run_lifelong
 from .tasks import DEFAULT_DRAWN_STEPS, DrawnGoals, GoalSequences, read_tasks
 
-PLANNERS = ("primal", "primal+shield", "primal+shield+rescue", "pibt", "lacam")
+PLANNERS = ("primal", "primal+shield", "primal+shield+rescue", "pibt", "lacam", "lns")
 GUIDANCE = ("none", "congestion")
 SHIELD_PLANNERS = ("primal+shield", "primal+shield+rescue", "pibt")  # the planners --guidance applies to
 DEFAULT_STEP_TIME_LIMIT_S = 1.0
@@ -70,15 +72,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--window",
         type=int,
-        default=DEFAULT_WINDOW,
         metavar="W",
-        help=f"lacam and the rescue: steps of each plan followed before replanning (default {DEFAULT_WINDOW})",
+        help="lacam, lns and the rescue: steps of each plan followed before replanning (default "
+        f"{DEFAULT_WINDOWS['lacam']} for lacam, {DEFAULT_WINDOWS['lns']} for lns and the rescue)",
     )
     p.add_argument(
         "--stall-steps",
         type=int,
         default=DEFAULT_STALL_STEPS,
-        help="primal+shield+rescue: steps an agent may go without coming closer to its goal before LaCAM takes "
+        help="primal+shield+rescue: steps an agent may go without coming closer to its goal before the LNS takes "
         f"the team for half as many steps (default {DEFAULT_STALL_STEPS})",
     )
     add_shield_patience(p)
@@ -133,8 +135,13 @@ def _guidance(args, grid) -> CongestionGuidance | None:
 def _planner_factory(args, grid):
     if args.planner == "pibt":
         return lambda goals: ShieldPlanner(grid, goals, args.seed, _guidance(args, grid)), None
-    if args.planner == "lacam":
-        return lambda goals: WindowPlanner(grid, goals, args.window, args.time_limit_per_step, args.seed), None
+    if args.planner in WINDOW_SEARCHES:
+        return (
+            lambda goals: WindowPlanner(
+                grid, goals, args.window, args.time_limit_per_step, args.seed, search=args.planner
+            ),
+            None,
+        )
     try:
         from ..policy.rollout import PolicyRunner
         from .policy import PolicyPlanner, RescuedPlanner
@@ -150,7 +157,7 @@ def _planner_factory(args, grid):
         guidance = None if patience is None else _guidance(args, grid)
         planner = PolicyPlanner(runner, grid, goals, patience, args.seed, guidance)
         if args.planner == "primal+shield+rescue":
-            rescue = WindowPlanner(grid, goals, args.window, args.time_limit_per_step, args.seed, guidance)
+            rescue = WindowPlanner(grid, goals, args.window, args.time_limit_per_step, args.seed, guidance, "lns")
             planner = RescuedPlanner(planner, rescue, grid, args.stall_steps)
         made.append(planner)
         return planner

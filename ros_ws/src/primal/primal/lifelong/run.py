@@ -14,8 +14,10 @@ leader-first order it executes in; without an order the paper's rule applies
 
 * :class:`ShieldPlanner`, plain PIBT (the collision shield ranking by true
   distance): lifelong by nature, the heuristic baseline;
-* :class:`WindowPlanner`, RHCR's idea with LaCAM: a complete plan to the
-  current goals, replanned every ``window`` steps, the centralized reference;
+* :class:`WindowPlanner`, RHCR's rolling horizon, the centralized
+  references: LaCAM's complete plan to the current goals, or windowed
+  MAPF-LNS's plan of the next steps (:mod:`primal.planners.window_lns`),
+  followed ``window`` steps, then replanned;
 * the learned policy, under the paper's rule or through the shield, with or
   without a complete planner taking over a stalled team
   (:mod:`primal.lifelong.policy`).
@@ -32,16 +34,21 @@ import numpy as np
 
 from ..grid import Cell
 from ..guidance import CongestionGuidance
-from ..planners import lacam
+from ..planners import lacam, window_lns
 from ..planners.astar import INF, distance_cache
 from ..plans import pad_paths
 from ..shield import StepShield
 from ..world import GridWorld
 from .tasks import GoalSource
 
-# Steps of each plan followed: replanned from scratch every step, LaCAM's first plans undo each other and the team
-# livelocks (24 agents in a 13x13 maze, 200 steps: 9 goals at 1, 30 at 4, 77 at 16; plain PIBT 118).
-DEFAULT_WINDOW = 16
+WINDOW_SEARCHES = ("lacam", "lns")  # what fills a window: LaCAM's complete plan, or windowed MAPF-LNS
+# Steps of each plan followed.  LaCAM's: replanned from scratch every step, its first plans undo each other and the
+# team livelocks (24 agents in a 13x13 maze, 200 steps: 9 goals at 1, 30 at 4, 77 at 16; plain PIBT 118).  The
+# LNS plans a horizon of four windows, so a short window keeps it close to the goals handed out meanwhile.
+DEFAULT_WINDOWS = {"lacam": 16, "lns": 4}
+LNS_HORIZON_WINDOWS = 4  # steps an LNS plan looks ahead, in windows followed
+LNS_SHARE = 0.5  # of the step's time limit, the LNS's improving search (PIBT's first plan and the step's own work
+# come on top)
 
 
 class StepPlanner(Protocol):
@@ -83,25 +90,31 @@ def follow_goals(shield: StepShield, world: GridWorld, arrived: np.ndarray) -> N
 
 
 class WindowPlanner:
-    """LaCAM on the current goals from the current cells, its plan followed for ``window`` steps, then replanned
-    (RHCR's rolling horizon).  An agent that arrives in between leaves the plan: plain PIBT moves it towards its
-    next goal around the planned agents, whose moves are fixed (the shield's planned moves).  A step the shield
-    cannot fit round the plan is replanned at once; a plan that fails in ``time_limit`` seconds (or has no
-    solution) leaves the step to plain PIBT.  With ``guidance`` LaCAM and PIBT rank by its congestion-weighted
-    distances."""
+    """A plan from the current cells, followed for ``window`` steps, then replanned (RHCR's rolling horizon): by
+    ``search`` LaCAM's complete plan to the current goals, or windowed MAPF-LNS's plan of ``LNS_HORIZON_WINDOWS``
+    windows improved for ``LNS_SHARE`` of ``time_limit``.  An agent that arrives in between leaves the plan:
+    plain PIBT moves it towards its next goal around the planned agents, whose moves are fixed (the shield's
+    planned moves).  A step the shield cannot fit round the plan is replanned at once; a LaCAM plan that fails
+    in ``time_limit`` seconds (or has no solution) leaves the step to plain PIBT.  With ``guidance`` LaCAM and
+    PIBT (the LNS's first plan too) rank by its congestion-weighted distances."""
 
     def __init__(
         self,
         grid: np.ndarray,
         goals: Sequence[Cell],
-        window: int = DEFAULT_WINDOW,
+        window: int | None = None,
         time_limit: float = 1.0,
         seed=0,
         guidance: CongestionGuidance | None = None,
+        search: str = "lacam",
     ):
+        if search not in WINDOW_SEARCHES:
+            raise ValueError(f"search must be one of {', '.join(WINDOW_SEARCHES)}, got {search!r}")
+        window = DEFAULT_WINDOWS[search] if window is None else window
         if window < 1:
             raise ValueError(f"window must be at least 1, got {window}")
         self.window, self.time_limit, self.seed = window, time_limit, seed
+        self.search = search
         self.guidance = guidance
         self.fallback = ShieldPlanner(grid, goals, seed, guidance)
         self._plan: list[list[Cell]] = []  # configurations, the first one the cells the plan starts from
@@ -115,19 +128,34 @@ class WindowPlanner:
 
     def _replan(self, world: GridWorld) -> None:
         here = [(int(x), int(y)) for x, y in world.positions]
-        goals = distinct_goals(world.grid, here, [(int(x), int(y)) for x, y in world.goals])
-        res = lacam.plan(
-            world.grid,
-            here,
-            goals,
-            time_limit=self.time_limit,
-            seed=self.seed + self.plans,
-            rotations=False,
-            tables=self.guidance,
-        )
+        goals = [(int(x), int(y)) for x, y in world.goals]
+        seed = self.seed + self.plans
+        if self.search == "lns":
+            # The window's steps after the ones followed are planned too, so those end where the rest can go on.
+            window = window_lns.plan(
+                world.grid,
+                here,
+                goals,
+                time_limit=LNS_SHARE * self.time_limit,
+                horizon=LNS_HORIZON_WINDOWS * self.window,
+                seed=seed,
+                tables=self.guidance,
+                priorities=self.fallback.shield.priorities(),
+            )
+            self._plan = window.configs
+        else:
+            res = lacam.plan(
+                world.grid,
+                here,
+                distinct_goals(world.grid, here, goals),
+                time_limit=self.time_limit,
+                seed=seed,
+                rotations=False,
+                tables=self.guidance,
+            )
+            self._plan = [list(c) for c in zip(*pad_paths(res.paths))] if res.solved else []
         self.plans += 1
         self._at = 0
-        self._plan = [list(c) for c in zip(*pad_paths(res.paths))] if res.solved else []
         self._goals = world.goals.copy()
 
     def _planned_step(self, world: GridWorld) -> tuple[np.ndarray, Sequence[int]] | None:

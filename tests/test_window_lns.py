@@ -1,0 +1,69 @@
+"""Windowed MAPF-LNS: its plans are conflict-free and executable, its costs are right, and it improves PIBT's."""
+
+import numpy as np
+import pytest
+
+from primal.grid import Cell
+from primal.instances import maze_grid, random_grid
+from primal.lifelong.command import drawn_starts
+from primal.lifelong.tasks import DrawnGoals
+from primal.planners import window_lns
+from primal.planners.astar import distance_cache
+from primal.planners.pibt import leader_first_order
+
+
+def _check_window(grid: np.ndarray, configs: list[list[Cell]], starts: list[Cell]) -> None:
+    """Every step: free cells, moves of one cell at most, no two agents on a cell, no swaps, no rotations."""
+    assert configs[0] == [tuple(s) for s in starts]
+    for before, after in zip(configs, configs[1:]):
+        assert len(set(after)) == len(after), "two agents on one cell"
+        for (x0, y0), (x1, y1) in zip(before, after):
+            assert abs(x1 - x0) + abs(y1 - y0) <= 1 and not grid[y1, x1]
+        moved = {(a, b) for a, b in zip(before, after) if a != b}
+        assert not any((b, a) in moved for a, b in moved), "two agents swap cells"
+        assert leader_first_order(before, after) is not None, "agents rotate"
+
+
+def _cost(grid, configs, goals, horizon) -> int:
+    cache = distance_cache(grid)
+    total = 0
+    for i, goal in enumerate(goals):
+        at = [t for t in range(1, horizon + 1) if configs[t][i] == tuple(goal)]
+        total += at[0] if at else horizon + cache.distance(configs[horizon][i], goal)
+    return total
+
+
+def _team(grid, n, seed):
+    starts = drawn_starts(grid, n, seed)
+    return starts, DrawnGoals(grid, starts, seed).first_goals()
+
+
+@pytest.mark.parametrize(
+    "grid", [maze_grid(np.random.default_rng(3), 15), random_grid(np.random.default_rng(2), 16, 0.2)]
+)
+def test_the_plan_is_executable_its_cost_is_reported_and_never_above_pibts(grid):
+    starts, goals = _team(grid, 40, seed=1)
+    res = window_lns.plan(grid, starts, goals, time_limit=30.0, horizon=12, seed=3, max_rounds=150)
+    assert len(res.configs) == 13
+    _check_window(grid, res.configs, starts)
+    assert res.cost == _cost(grid, res.configs, goals, 12)
+    assert res.cost <= res.initial_cost and res.rounds == 150
+
+
+def test_a_crowded_maze_costs_less_after_the_search_and_a_seed_repeats_it():
+    grid = maze_grid(np.random.default_rng(5), 15)
+    starts, goals = _team(grid, 50, seed=2)
+    a = window_lns.plan(grid, starts, goals, time_limit=30.0, horizon=16, seed=4, max_rounds=200)
+    assert a.cost < a.initial_cost and a.accepted > 0
+    b = window_lns.plan(grid, starts, goals, time_limit=30.0, horizon=16, seed=4, max_rounds=200)
+    assert a.configs == b.configs
+
+
+def test_a_lone_agent_takes_a_shortest_way_and_its_cost_counts_the_distance_left():
+    grid = np.zeros((5, 9), dtype=bool)
+    grid[1:4, 4] = True  # a wall to go round
+    near = window_lns.plan(grid, [(0, 2)], [(8, 2)], time_limit=5.0, horizon=16, max_rounds=10)
+    assert near.cost == 12  # round the wall: 8 across and 2 up and down twice
+    assert near.configs[12] == [(8, 2)]
+    far = window_lns.plan(grid, [(0, 2)], [(8, 2)], time_limit=5.0, horizon=5, max_rounds=10)
+    assert far.cost == 5 + 7  # 5 steps taken, 7 left
