@@ -1,8 +1,9 @@
-"""Lifelong: throughput of the policy (with and without the collision shield, with the rescue), plain PIBT and
-LaCAM's rolling horizon on the same POGEMA-generated task files, beside the POGEMA benchmark's anchors.
+"""Lifelong: throughput of the policy (with and without the collision shield, repaired by windowed LNS), plain
+PIBT and the rolling horizons of LaCAM and windowed LNS on the same POGEMA-generated task files, beside the POGEMA
+benchmark's anchors.
 
     .venv-pogema/bin/python scripts/pogema_instances.py --lifelong --out data/lifelong   # once (see that script)
-    python scripts/bench_lifelong.py --instances data/lifelong [--planners primal,primal+shield,pibt,lacam]
+    python scripts/bench_lifelong.py --instances data/lifelong [--planners primal,primal+shield,pibt,lns]
 
 Prints one row per cell (map kind and team size) and planner: the mean throughput (goals reached by the
 team per step, POGEMA's rule) over the cell's instances, its lowest and highest, the step times (the
@@ -68,13 +69,12 @@ def main() -> int:
     p.add_argument("--instances", required=True, help="folder of KIND-AGENTS-SEED.tasks.json and their maps")
     p.add_argument(
         "--planners",
-        default="primal,primal+shield,primal+shield+rescue,pibt,lacam",
+        default="primal,primal+shield,primal+shield+rescue,pibt,lacam,lns",
         help="planners of primal lifelong; NAME:none or NAME:congestion sets a shield planner's --guidance",
     )
     p.add_argument("--cells", help="KIND:AGENTS,... to run (default: every cell in the folder)")
     p.add_argument("--limit", type=int, help="at most this many instances per cell")
-    p.add_argument("--window", type=int, help="LaCAM's window (default: primal lifelong's)")
-    p.add_argument("--stall-steps", type=int, help="the rescue's stall (default: primal lifelong's)")
+    p.add_argument("--window", type=int, help="steps of a lacam or lns plan followed (default: primal lifelong's)")
     p.add_argument("--model", help="model file (default: the shipped model)")
     args = p.parse_args()
     cells = instance_cells(args.instances, ".tasks.json", args.cells)
@@ -82,7 +82,7 @@ def main() -> int:
         print(f"bench_lifelong: no KIND-AGENTS-SEED.tasks.json in {args.instances}", file=sys.stderr)
         return 2
     extra = []
-    for flag, value in (("--window", args.window), ("--stall-steps", args.stall_steps), ("--model", args.model)):
+    for flag, value in (("--window", args.window), ("--model", args.model)):
         if value is not None:
             extra += [flag, str(value)]
     print(

@@ -118,7 +118,7 @@ def test_a_shared_goal_goes_to_the_nearest_agent_and_the_others_get_spare_cells_
 @pytest.mark.slow
 def test_the_policy_follows_changing_goals_under_both_step_rules():
     pytest.importorskip("torch")
-    from primal.lifelong.policy import PolicyPlanner, RescuedPlanner
+    from primal.lifelong.policy import PolicyPlanner, RepairedPlanner
     from primal.policy.rollout import PolicyRunner
 
     grid = maze_grid(np.random.default_rng(1), 13)
@@ -132,14 +132,45 @@ def test_the_policy_follows_changing_goals_under_both_step_rules():
         assert sum(res.goals_reached) > 0
     made = []
 
-    def rescued(goals):
-        rescue = WindowPlanner(grid, goals, time_limit=0.2, search="lns")
-        made.append(RescuedPlanner(PolicyPlanner(runner, grid, goals, 8), rescue, grid, 4))
+    def repaired(goals):
+        made.append(
+            RepairedPlanner(PolicyPlanner(runner, grid, goals, 8), WindowPlanner(grid, goals, 4, 0.2, search="lns"))
+        )
         return made[-1]
 
-    res = run_lifelong(grid, starts, DrawnGoals(grid, starts, 1), 40, rescued)
+    res = run_lifelong(grid, starts, DrawnGoals(grid, starts, 1), 40, repaired)
     validate_moves(grid, starts, res.paths)
-    assert made[0].rescues > 0 and made[0].policy_steps < 40, "a stall window of 4 steps is reached in a crowd"
+    assert res.goals_reached == count_arrivals(res.paths, DrawnGoals(grid, starts, 1))
+    assert made[0].rescue.plans >= 10, "a repair every 4 steps"
+    assert 0 < made[0].proposed_share < 1, "the LNS keeps some of the policy's moves and changes others"
+
+
+@pytest.mark.slow
+def test_the_policys_imagined_steps_are_its_shielded_moves_and_change_no_count():
+    pytest.importorskip("torch")
+    from primal.guidance import CongestionGuidance
+    from primal.lifelong.policy import PolicyPlanner
+    from primal.planners.astar import distance_cache
+    from primal.planners.pibt import leader_first_order
+    from primal.policy.rollout import PolicyRunner
+    from primal.world import GridWorld
+
+    grid = maze_grid(np.random.default_rng(1), 13)
+    starts = drawn_starts(grid, 16, seed=3)
+    goals = DrawnGoals(grid, starts, 1).first_goals()
+    guidance = CongestionGuidance(distance_cache(grid))
+    planner = PolicyPlanner(PolicyRunner.from_file(None, seed=0), grid, goals, 8, 0, guidance)
+    world = GridWorld(grid, starts, goals)
+    waited = planner.shield.waited.copy()
+    configs = planner.imagine(world, 4)
+    assert len(configs) == 5 and configs[0] == [tuple(map(int, p)) for p in world.positions]
+    assert all(leader_first_order(a, b) is not None for a, b in zip(configs, configs[1:]))
+    assert (planner.shield.waited == waited).all() and guidance.steps == 0
+    # the first imagined step is the policy's step from the same state (the LSTM state starts from zero both times)
+    planner.runner.reset()
+    actions, order = planner.step(world)
+    world.step(actions, order=order)
+    assert [tuple(map(int, p)) for p in world.positions] == configs[1]
 
 
 # -- the task file -----------------------------------------------------------------------------------
@@ -202,7 +233,8 @@ def test_an_unreachable_goal_is_named(tmp_path):
 @pytest.mark.parametrize(
     "planner, guidance, ranked_by",
     [("pibt", None, "none"), ("lacam", None, "none"), ("lns", None, "none"), ("primal+shield", None, "congestion"),
-     ("primal+shield", "none", "none"), ("pibt", "congestion", "congestion")],
+     ("primal+shield", "none", "none"), ("pibt", "congestion", "congestion"),
+     ("primal+shield+rescue", None, "congestion")],
 )  # fmt: skip
 def test_the_command_writes_run_json_in_movingai_coordinates(tmp_path, planner, guidance, ranked_by):
     agents = [{"start": [0, 0], "goals": [[4, 3], [0, 0]]}, {"start": [4, 0], "goals": [[0, 3]]}]
@@ -221,6 +253,8 @@ def test_the_command_writes_run_json_in_movingai_coordinates(tmp_path, planner, 
     assert doc["goals_reached"] == count_arrivals(world_paths, GoalSequences(tasks.goals))
     assert doc["throughput"] == pytest.approx(sum(doc["goals_reached"]) / 20)
     assert set(doc["step_time_ms"]) == {"median", "p95", "max"} and doc["setup_s"] > 0
+    if planner == "primal+shield+rescue":
+        assert 0 <= doc["policy_step_share"] <= 1 and doc["repairs"] >= 20 // 4
 
 
 def test_bad_input_to_the_command_is_one_line_and_exit_2(tmp_path):

@@ -67,3 +67,15 @@ def test_a_lone_agent_takes_a_shortest_way_and_its_cost_counts_the_distance_left
     assert near.configs[12] == [(8, 2)]
     far = window_lns.plan(grid, [(0, 2)], [(8, 2)], time_limit=5.0, horizon=5, max_rounds=10)
     assert far.cost == 5 + 7  # 5 steps taken, 7 left
+
+
+def test_an_initial_plan_is_kept_as_the_first_plan_and_pibt_finishes_the_window():
+    grid = maze_grid(np.random.default_rng(3), 15)
+    starts, goals = _team(grid, 30, seed=6)
+    pibt = window_lns.plan(grid, starts, goals, time_limit=30.0, horizon=10, seed=1, max_rounds=0)
+    prefix = pibt.configs[:4]
+    res = window_lns.plan(grid, starts, goals, time_limit=30.0, horizon=10, seed=2, max_rounds=0, initial=prefix)
+    assert res.configs[:4] == prefix and res.cost == res.initial_cost
+    _check_window(grid, res.configs, starts)
+    with pytest.raises(ValueError, match="start from the starts"):
+        window_lns.plan(grid, starts, goals, horizon=10, initial=prefix[1:])

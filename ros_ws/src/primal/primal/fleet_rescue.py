@@ -47,7 +47,7 @@ Lifelong runs (``lifelong``).  Every arrival hands its robot a next goal, so
 the team as a whole rarely stops progressing while a few robots are locked:
 a stall is some robot that has not come closer to its current goal than ever
 before (since that goal was set) for ``stall_steps`` steps (``Progress`` mode
-``agent``, as :class:`primal.lifelong.policy.RescuedPlanner`).  The plan takes
+``agent``).  The plan takes
 the robots to their current goals, made distinct (robots may share a goal, or
 have one under a fixed robot: :func:`primal.lifelong.run.distinct_goals`),
 and runs for at most ``stall_steps // 2`` fleet steps after the claim, then

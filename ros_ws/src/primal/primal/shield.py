@@ -170,13 +170,14 @@ class StepShield:
             return None
         return actions, exec_order
 
-    def advance(self, positions: Sequence | np.ndarray, step: int | None = None) -> None:
+    def advance(self, positions: Sequence | np.ndarray, step: int | None = None, observe: bool = True) -> None:
         """Count one executed step (the shield's or anyone's, e.g. a rescue's) from the cells it left the team in;
-        ``step``, its number, lets shields that share a guidance count it once there."""
+        ``step``, its number, lets shields that share a guidance count it once there; ``observe`` False leaves
+        the guidance's count alone (a step only imagined)."""
         pos = np.asarray(positions, dtype=np.int64).reshape(-1, 2)
         on_goal = np.all(pos == self.goals, axis=1)
         self.waited = np.where(on_goal, 0, self.waited + 1)
-        if self.guidance is not None:
+        if self.guidance is not None and observe:
             self.guidance.observe(pos, step)
 
     def _rank(

@@ -2,7 +2,7 @@
 
     primal lifelong --map FILE.map (--tasks TASKS.json | --agents N) [--steps T]
                     --planner {primal,primal+shield,primal+shield+rescue,pibt,lacam,lns}
-                    [--time-limit-per-step S] [--window W] [--stall-steps S] [--shield-patience STEPS]
+                    [--time-limit-per-step S] [--window W] [--shield-patience STEPS]
                     [--guidance {none,congestion}] [--model PATH] [--seed K] [--no-progress] --out RUN.json
 
 Goals come from the task file, or are drawn (``--agents N``: N starts and every goal drawn with ``--seed``).
@@ -10,7 +10,8 @@ RUN.json holds ``planner``, ``steps``, ``throughput`` (goals reached by the team
 ``goals_reached`` (per agent), ``paths`` (one list of ``[x, y]`` per agent in MovingAI coordinates,
 timestep 0 the start, ``steps + 1`` long), ``runtime_s``, ``setup_s`` (the first goals' distance tables
 and the planner, before step 1), ``step_time_ms`` (``median``, ``p95``, ``max``) and
-``steps_over_time_limit``; with a rescue, ``policy_step_share`` (steps the policy decided) and ``rescues``.
+``steps_over_time_limit``; with the rescue, ``policy_step_share`` (the share of agent-steps that made the
+policy's move) and ``repairs``.
 The paths pass the plan validator's move rules before they are written; the exit status is 0 whenever the
 planner ran.
 
@@ -18,7 +19,9 @@ planner ran.
 goals from the current cells, or windowed MAPF-LNS plans the team's next steps (PIBT's plan, improved by
 large neighbourhood search, WPPL's scheme), and the plan is followed for ``--window`` steps (16 and 4);
 ``--time-limit-per-step`` bounds each LaCAM call (a step it cannot plan in time goes to plain PIBT) and
-half of it goes to each LNS search.  The rescue of ``primal+shield+rescue`` is the LNS's.
+half of it goes to each LNS plan.  ``primal+shield+rescue`` is the policy repaired by the LNS: every
+window the policy imagines the next steps through its shield and the LNS improves them
+(:mod:`primal.lifelong.policy`).
 
 ``--guidance congestion`` makes the shield of ``pibt``, ``primal+shield`` and ``primal+shield+rescue`` rank
 by distances weighted by the traffic so far (:mod:`primal.guidance`), and the rescue's first plan rank by
@@ -41,7 +44,6 @@ from ..guidance import CongestionGuidance
 from ..movingai import read_map
 from ..planners.astar import distance_cache
 from ..plans import validate_moves
-from ..rescue import DEFAULT_STALL_STEPS
 from ..solve import add_shield_patience
 from .run import DEFAULT_WINDOWS, WINDOW_SEARCHES, LifelongResult, ShieldPlanner, WindowPlanner, run_lifelong
 from .tasks import DEFAULT_DRAWN_STEPS, DrawnGoals, GoalSequences, read_tasks
@@ -76,13 +78,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="lacam, lns and the rescue: steps of each plan followed before replanning (default "
         f"{DEFAULT_WINDOWS['lacam']} for lacam, {DEFAULT_WINDOWS['lns']} for lns and the rescue)",
     )
-    p.add_argument(
-        "--stall-steps",
-        type=int,
-        default=DEFAULT_STALL_STEPS,
-        help="primal+shield+rescue: steps an agent may go without coming closer to its goal before the LNS takes "
-        f"the team for half as many steps (default {DEFAULT_STALL_STEPS})",
-    )
     add_shield_patience(p)
     p.add_argument(
         "--guidance",
@@ -101,7 +96,6 @@ def _check_args(args) -> None:
         ("--agents", args.agents, 1),
         ("--steps", args.steps, 1),
         ("--window", args.window, 1),
-        ("--stall-steps", args.stall_steps, 2),
         ("--shield-patience", args.shield_patience, 0),
     ):
         if value is not None and value < low:
@@ -144,7 +138,7 @@ def _planner_factory(args, grid):
         )
     try:
         from ..policy.rollout import PolicyRunner
-        from .policy import PolicyPlanner, RescuedPlanner
+        from .policy import PolicyPlanner, RepairedPlanner
     except ModuleNotFoundError as e:
         if not (e.name or "").startswith(("primal.policy", "torch")):
             raise
@@ -158,7 +152,7 @@ def _planner_factory(args, grid):
         planner = PolicyPlanner(runner, grid, goals, patience, args.seed, guidance)
         if args.planner == "primal+shield+rescue":
             rescue = WindowPlanner(grid, goals, args.window, args.time_limit_per_step, args.seed, guidance, "lns")
-            planner = RescuedPlanner(planner, rescue, grid, args.stall_steps)
+            planner = RepairedPlanner(planner, rescue)
         made.append(planner)
         return planner
 
@@ -195,9 +189,9 @@ def run_document(args, grid: np.ndarray, starts, goals, steps: int) -> dict:
         "steps_over_time_limit": sum(t > args.time_limit_per_step for t in result.step_times_s),
     }
     planner = made[0] if made else None
-    if planner is not None and hasattr(planner, "rescues"):
-        doc["policy_step_share"] = planner.policy_steps / steps
-        doc["rescues"] = planner.rescues
+    if planner is not None and hasattr(planner, "proposed_share"):
+        doc["policy_step_share"] = planner.proposed_share
+        doc["repairs"] = planner.rescue.plans
     doc["paths"] = [[list(world_to_movingai(c, h)) for c in p] for p in result.paths]
     return doc
 

@@ -1,4 +1,4 @@
-"""The learned policy as a lifelong step planner, alone or with a complete planner taking a stalled team.
+"""The learned policy as a lifelong step planner, alone or with windowed MAPF-LNS repairing its steps.
 
 The policy decides every step exactly as in one-shot episodes
 (:func:`primal.policy.rollout.policy_actions`): under the paper's rule, or
@@ -6,15 +6,16 @@ through the collision shield.  An agent handed a new goal starts from a zero
 LSTM state, as a planner node does on a goal change: the state summarises the
 way to a goal that is no longer the agent's.
 
-The rescue.  With ``stall_steps``, a team where some agent has been off its
-goal for that many steps without coming closer to it than ever before (since
-its goal was set, :class:`primal.rescue.Progress` in its ``agent`` mode) is
-handed to LaCAM's rolling-horizon plan (:class:`~primal.lifelong.run.WindowPlanner`)
-for ``stall_steps // 2`` steps, then back to the policy, with every agent's
-LSTM state reset (the planned steps were not the policy's).  With congestion
-guidance the rescue plans on the guidance's tables, the ones the shield ranks
-by, so a rescue does not send the team back into the jams the guidance routes
-round.
+The rescue repairs.  A lifelong team never finishes, and a few agents locked
+in an aisle delay the rest while the team as a whole still moves, so a
+rescue that waits for a stall comes late.  Instead, every ``window`` steps
+the policy imagines the team's next ``window`` steps through its shield
+(:meth:`PolicyPlanner.imagine`), and windowed MAPF-LNS
+(:mod:`primal.planners.window_lns`) takes those as its first plan: it keeps
+the policy's moves but where replanning a delayed agent and the agents in
+its way costs the team less, and the repaired plan is followed
+(:class:`RepairedPlanner`).  With congestion guidance the policy's shield
+and the plan's PIBT rank by the guidance's tables.
 """
 
 from __future__ import annotations
@@ -26,7 +27,6 @@ import numpy as np
 from ..grid import Cell
 from ..guidance import CongestionGuidance
 from ..policy.rollout import PolicyRunner, policy_actions
-from ..rescue import Progress
 from ..shield import StepShield
 from ..world import GridWorld
 from .run import WindowPlanner, follow_goals
@@ -63,45 +63,50 @@ class PolicyPlanner:
             follow_goals(self.shield, world, arrived)
         self.runner.reset(arrived.tolist())
 
+    def imagine(self, world: GridWorld, steps: int) -> list[list[Cell]]:
+        """The team's next ``steps`` configurations (the first one its cells now) as the policy would move it
+        through its shield, every goal as it is now (an arrival's next goal is not known yet).  The shield's
+        waiting times stay as they were and the guidance counts nothing; the LSTM states are those after the
+        imagined steps, which a repair mostly executes as imagined."""
+        shield = self.shield
+        assert shield is not None, "the policy imagines steps through its shield"
+        sim = GridWorld(world.grid, _cells(world.positions), _cells(world.goals))
+        waited = shield.waited.copy()
+        configs = [_cells(sim.positions)]
+        try:
+            for k in range(steps):
+                actions, order = policy_actions(self.runner, self.builder, sim, self.keys, world.t + k, shield)
+                sim.step(actions, order=order)
+                shield.advance(sim.positions, observe=False)
+                configs.append(_cells(sim.positions))
+        finally:
+            shield.waited = waited
+        return configs
 
-class RescuedPlanner:
-    """The policy, and LaCAM's rolling-horizon plan for a stalled team (see the module text)."""
 
-    def __init__(self, policy: PolicyPlanner, rescue: WindowPlanner, grid: np.ndarray, stall_steps: int):
-        if stall_steps < 2:
-            raise ValueError(f"stall_steps must be at least 2, got {stall_steps}")
+class RepairedPlanner:
+    """The policy's next ``window`` steps, imagined through its shield, then repaired by windowed MAPF-LNS
+    (:class:`~primal.lifelong.run.WindowPlanner` with the policy as proposer): the LNS keeps the policy's moves
+    but where replanning a delayed agent and those in its way costs the team less, and the plan is followed
+    for ``window`` steps.  ``proposed_share`` is the share of agent-steps that made the policy's move."""
+
+    def __init__(self, policy: PolicyPlanner, rescue: WindowPlanner):
+        if rescue.search != "lns":
+            raise ValueError(f"the repair is the LNS's, not {rescue.search!r}'s")
         self.policy, self.rescue = policy, rescue
-        self.stall_steps = stall_steps
-        self.progress = Progress(grid, stall_steps, mode="agent")
-        self._rescue_left = 0
-        self.policy_steps = self.rescues = 0
-        self._started = self._planned = False
+        rescue.proposer = policy.imagine
+
+    @property
+    def proposed_share(self) -> float:
+        r = self.rescue
+        return r.proposed_kept / r.agent_steps if r.agent_steps else 1.0
 
     def step(self, world: GridWorld) -> tuple[np.ndarray, Sequence[int] | None]:
-        if not self._started:
-            self.progress.restart(world.t, _cells(world.positions), _cells(world.goals))
-            self._started = True
-        self._planned = self._rescue_left > 0
-        if self._planned:
-            self._rescue_left -= 1
-            return self.rescue.step(world)
-        self.policy_steps += 1
-        return self.policy.step(world)
+        return self.rescue.step(world)
 
     def after_step(self, world: GridWorld, arrived: np.ndarray) -> None:
         self.policy.after_step(world, arrived)
         self.rescue.after_step(world, arrived)
-        cells, goals = _cells(world.positions), _cells(world.goals)
-        if self._planned:
-            if not self._rescue_left:  # back to the policy, measured afresh
-                self.policy.runner.reset()
-                self.progress.restart(world.t, cells, goals)
-            return
-        self.progress.restart_agents(world.t, arrived.tolist(), cells, goals)
-        if self.progress.stalled(world.t, cells, goals):
-            self.rescues += 1
-            self._rescue_left = self.stall_steps // 2
-            self.rescue.restart()
 
 
 def _cells(a: np.ndarray) -> list[Cell]:

@@ -47,8 +47,7 @@ WINDOW_SEARCHES = ("lacam", "lns")  # what fills a window: LaCAM's complete plan
 # LNS plans a horizon of four windows, so a short window keeps it close to the goals handed out meanwhile.
 DEFAULT_WINDOWS = {"lacam": 16, "lns": 4}
 LNS_HORIZON_WINDOWS = 4  # steps an LNS plan looks ahead, in windows followed
-LNS_SHARE = 0.5  # of the step's time limit, the LNS's improving search (PIBT's first plan and the step's own work
-# come on top)
+LNS_SHARE = 0.5  # of the step's time limit, an LNS plan's (with a proposal's); the step's own work comes on top
 
 
 class StepPlanner(Protocol):
@@ -107,6 +106,7 @@ class WindowPlanner:
         seed=0,
         guidance: CongestionGuidance | None = None,
         search: str = "lacam",
+        proposer: Callable[[GridWorld, int], list[list[Cell]]] | None = None,
     ):
         if search not in WINDOW_SEARCHES:
             raise ValueError(f"search must be one of {', '.join(WINDOW_SEARCHES)}, got {search!r}")
@@ -116,11 +116,15 @@ class WindowPlanner:
         self.window, self.time_limit, self.seed = window, time_limit, seed
         self.search = search
         self.guidance = guidance
+        self.proposer = proposer
         self.fallback = ShieldPlanner(grid, goals, seed, guidance)
         self._plan: list[list[Cell]] = []  # configurations, the first one the cells the plan starts from
+        self._proposed: list[list[Cell]] = []  # the proposer's configurations the plan began from
         self._goals = np.zeros((0, 2), dtype=np.int64)  # the goals it was planned for
         self._at = 0
         self.plans = self.fallbacks = 0
+        # Agent-steps executed, and those that made the proposer's move (a learned policy's share).
+        self.agent_steps = self.proposed_kept = 0
 
     def restart(self) -> None:
         """Plan afresh at the next step (the team was moved by someone else meanwhile)."""
@@ -131,16 +135,21 @@ class WindowPlanner:
         goals = [(int(x), int(y)) for x, y in world.goals]
         seed = self.seed + self.plans
         if self.search == "lns":
+            t0 = time.perf_counter()
+            self._proposed = [] if self.proposer is None else self.proposer(world, self.window)
+            # The proposal, PIBT's rest of the window and the search share LNS_SHARE of the step's limit.
+            left = LNS_SHARE * self.time_limit - (time.perf_counter() - t0)
             # The window's steps after the ones followed are planned too, so those end where the rest can go on.
             window = window_lns.plan(
                 world.grid,
                 here,
                 goals,
-                time_limit=LNS_SHARE * self.time_limit,
+                time_limit=max(left, LNS_SHARE * self.time_limit / 10),
                 horizon=LNS_HORIZON_WINDOWS * self.window,
                 seed=seed,
                 tables=self.guidance,
                 priorities=self.fallback.shield.priorities(),
+                initial=self._proposed or None,
             )
             self._plan = window.configs
         else:
@@ -170,10 +179,15 @@ class WindowPlanner:
         if resolved is None and self._at:  # the plan no longer fits the team: plan again from here
             self._replan(world)
             resolved = self._planned_step(world) if self._at + 1 < len(self._plan) else None
+        self.agent_steps += world.num_agents
         if resolved is None:  # no plan, or every agent on its goal
             self.fallbacks += not self._plan
             return self.fallback.step(world)
         self._at += 1
+        if self._at < len(self._proposed):
+            on_plan = np.all(self._goals == world.goals, axis=1)
+            planned = np.asarray(self._plan[self._at]) == np.asarray(self._proposed[self._at])
+            self.proposed_kept += int((on_plan & planned.all(axis=1)).sum())
         return resolved
 
     def after_step(self, world: GridWorld, arrived: np.ndarray) -> None:

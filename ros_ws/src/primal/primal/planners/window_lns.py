@@ -73,13 +73,16 @@ def plan(
     neighbourhood: int = DEFAULT_NEIGHBOURHOOD,
     priorities: Sequence[float] | None = None,
     max_rounds: int | None = None,
+    initial: Sequence[Sequence[Cell]] | None = None,
 ) -> WindowPlan:
     """The team's next ``horizon`` steps from ``starts`` towards ``goals`` (which may repeat), improved for
     ``time_limit`` seconds.  ``tables`` (an object with ``tables(goals)``, as
     :class:`~primal.guidance.CongestionGuidance`) ranks PIBT's first plan; the cost counts true distances.
     ``priorities`` (higher first, PIBT's: steps since each agent was last on its goal) orders the first plan;
     default the agents' distances to their goals.  ``max_rounds`` stops the search after that many
-    neighbourhoods as well: with a time limit it cannot reach, the plan is the same for the same seed."""
+    neighbourhoods as well: with a time limit it cannot reach, the plan is the same for the same seed.
+    ``initial`` (configurations, the first one ``starts``; conflict-free, no swaps, no rotations) begins the first
+    plan, PIBT rolling out the rest of the window from its last one: a learned policy's steps, say."""
     if horizon < 1:
         raise ValueError(f"horizon must be at least 1, got {horizon}")
     budget = Budget(time_limit)
@@ -89,7 +92,10 @@ def plan(
     true = [t.data for t in cache.tables.tables(g)]
     ranked = true if tables is None else [t.data for t in tables.tables(g)]
     search = _Search(cache, g, true, horizon, random.Random(seed))
-    search.rollout(s, ranked, seed, priorities)
+    prefix = [[cache.index(c) for c in config] for config in (initial or [starts])[: horizon + 1]]
+    if prefix[0] != s:
+        raise ValueError("the initial plan must start from the starts")
+    search.rollout(prefix, ranked, seed, priorities)
     initial = sum(search.cost)
     rounds = accepted = 0
     weights = dict.fromkeys(_KINDS, 1.0)
@@ -124,24 +130,28 @@ class _Search:
 
     # -- the plan ------------------------------------------------------------
 
-    def rollout(self, starts: list[int], ranked: list, seed: int, priorities) -> None:
-        """PIBT's plan for the window, every agent ranking by ``ranked`` (the first plan the search improves)."""
-        n, goals = len(starts), self.goals
-        pibt = PIBT(self.cache, goals, ranked, seed=seed, swap=True, rotations=False)
+    def rollout(self, prefix: list[list[int]], ranked: list, seed: int, priorities) -> None:
+        """The first plan the search improves: ``prefix`` (configurations), then PIBT to the window's end, every
+        agent ranking by ``ranked``, by priority as PIBT (the steps since it was last on its goal)."""
+        starts, goals = prefix[0], np.asarray(self.goals)
+        n = len(starts)
+        pibt = PIBT(self.cache, self.goals, ranked, seed=seed, swap=True, rotations=False)
         tie = np.random.default_rng(seed).random(n)
         if priorities is None:
             waited = np.array([self.dists[i][self.slot[v]] for i, v in enumerate(starts)], dtype=np.float64)
         else:
             waited = np.asarray(priorities, dtype=np.float64).copy()
-        config = list(starts)
-        self.paths = [[v] for v in starts]
-        for _ in range(self.horizon):
+        self.paths = [[config[i] for config in prefix] for i in range(n)]
+        for config in prefix[1:]:
+            waited = np.where(np.asarray(config) == goals, 0.0, waited + 1.0)
+        config = prefix[-1]
+        for _ in range(self.horizon + 1 - len(prefix)):
             order = np.argsort(-(waited + tie), kind="stable").tolist()
             nxt = pibt.step(config, order)
             assert nxt is not None, "PIBT without constraints always finds a step"
             for i, v in enumerate(nxt):
                 self.paths[i].append(v)
-            waited = np.where(np.asarray(nxt) == np.asarray(goals), 0.0, waited + 1.0)
+            waited = np.where(np.asarray(nxt) == goals, 0.0, waited + 1.0)
             config = nxt
         self.cost = [self.path_cost(i, p) for i, p in enumerate(self.paths)]
         for i, p in enumerate(self.paths):
