@@ -8,6 +8,7 @@ benchmark's anchors.
 Prints one row per cell (map kind and team size) and planner: the mean throughput (goals reached by the
 team per step, POGEMA's rule) over the cell's instances, its lowest and highest, the step times (the
 median of the runs' medians, the highest of their 95th percentiles), the steps over the per-step limit,
+the share of agent-steps that made the policy's own move (``primal+shield+rescue``; nan for the others),
 and the anchors, RHCR and Follower: their mean over the same instances (the POGEMA benchmark's runs that
 the task files remake, from its raw data, ``scripts/pogema_lmapf_anchors.json``; nan unless every file is
 one of them) and, in brackets, the benchmark's published mean over all its instances of the cell.  Every
@@ -70,7 +71,7 @@ def main() -> int:
     p.add_argument(
         "--planners",
         default="primal,primal+shield,primal+shield+rescue,pibt,lacam,lns",
-        help="planners of primal lifelong; NAME:none or NAME:congestion sets a shield planner's --guidance",
+        help="planners of primal lifelong; NAME:none or NAME:congestion sets a guided planner's --guidance",
     )
     p.add_argument("--cells", help="KIND:AGENTS,... to run (default: every cell in the folder)")
     p.add_argument("--limit", type=int, help="at most this many instances per cell")
@@ -87,7 +88,7 @@ def main() -> int:
             extra += [flag, str(value)]
     print(
         f"{'cell':<16} {'planner':<22} {'throughput':>10} {'min':>6} {'max':>6} {'step ms':>8} {'p95':>7} "
-        f"{'over':>5} {'RHCR (all)':>13} {'Follower (all)':>14}"
+        f"{'over':>5} {'policy':>6} {'RHCR (all)':>13} {'Follower (all)':>14}"
     )
     runs = benchmark_runs()
     for (kind, agents), files in sorted(cells.items()):
@@ -100,7 +101,7 @@ def main() -> int:
         for planner in args.planners.split(","):
             name, _, guidance = planner.partition(":")  # NAME:GUIDANCE, the shield's ranking
             pargs = planner_args(name, extra + (["--guidance", guidance] if guidance else []))
-            throughput, medians, p95s, over = [], [], [], 0
+            throughput, medians, p95s, shares, over = [], [], [], [], 0
             for f in tqdm(files, desc=f"{kind}@{agents} {planner}", leave=False, file=sys.stderr):
                 grid = read_map(f.with_name(f.name.replace(".tasks.json", ".map")))
                 tasks = read_tasks(f, grid)
@@ -109,11 +110,12 @@ def main() -> int:
                 throughput.append(doc["throughput"])
                 medians.append(doc["step_time_ms"]["median"])
                 p95s.append(doc["step_time_ms"]["p95"])
+                shares.append(doc.get("policy_step_share", float("nan")))
                 over += doc["steps_over_time_limit"]
             print(
                 f"{kind + '@' + str(agents):<16} {planner:<22} {np.mean(throughput):>10.2f} "
                 f"{min(throughput):>6.2f} {max(throughput):>6.2f} {np.median(medians):>8.1f} {max(p95s):>7.1f} "
-                f"{over:>5}{anchors}",
+                f"{over:>5} {np.mean(shares):>6.2f}{anchors}",
                 flush=True,
             )
     return 0

@@ -232,8 +232,8 @@ def test_an_unreachable_goal_is_named(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "planner, guidance, ranked_by",
-    [("pibt", None, "none"), ("lacam", None, "none"), ("lns", None, "none"), ("primal+shield", None, "congestion"),
-     ("primal+shield", "none", "none"), ("pibt", "congestion", "congestion"),
+    [("pibt", None, "none"), ("lacam", None, "none"), ("lns", None, "congestion"), ("lns", "none", "none"),
+     ("primal+shield", None, "congestion"), ("primal+shield", "none", "none"), ("pibt", "congestion", "congestion"),
      ("primal+shield+rescue", None, "congestion")],
 )  # fmt: skip
 def test_the_command_writes_run_json_in_movingai_coordinates(tmp_path, planner, guidance, ranked_by):

@@ -24,9 +24,9 @@ window the policy imagines the next steps through its shield and the LNS improve
 (:mod:`primal.lifelong.policy`).
 
 ``--guidance congestion`` makes the shield of ``pibt``, ``primal+shield`` and ``primal+shield+rescue`` rank
-by distances weighted by the traffic so far (:mod:`primal.guidance`), and the rescue's first plan rank by
-them; ``none`` ranks by true distance.  The default is ``congestion`` for the policy's planners and ``none``
-for ``pibt``, the plain heuristic baseline.
+by distances weighted by the traffic so far (:mod:`primal.guidance`), and the PIBT of the LNS's first plans
+(``lns``, the rescue) too; ``none`` ranks by true distance.  The default is ``congestion``, but ``none`` for
+``pibt``, the plain heuristic baseline.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ from .tasks import DEFAULT_DRAWN_STEPS, DrawnGoals, GoalSequences, read_tasks
 
 PLANNERS = ("primal", "primal+shield", "primal+shield+rescue", "pibt", "lacam", "lns")
 GUIDANCE = ("none", "congestion")
-SHIELD_PLANNERS = ("primal+shield", "primal+shield+rescue", "pibt")  # the planners --guidance applies to
+GUIDED_PLANNERS = ("primal+shield", "primal+shield+rescue", "pibt", "lns")  # the planners --guidance applies to
 DEFAULT_STEP_TIME_LIMIT_S = 1.0
 
 
@@ -82,8 +82,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--guidance",
         choices=GUIDANCE,
-        help="the shield planners: rank by true distance (none) or by distances weighted by the traffic so far "
-        "(congestion; default congestion, none for pibt: plain PIBT is the baseline)",
+        help="the shield planners and lns: rank by true distance (none) or by distances weighted by the traffic "
+        "so far (congestion; default congestion, none for pibt: plain PIBT is the baseline)",
     )
     p.add_argument("--model", help="model file of the learned policy (default: the shipped model)")
     p.add_argument("--seed", type=int, default=0, help="seed of drawn starts and goals, the policy and the world")
@@ -130,9 +130,16 @@ def _planner_factory(args, grid):
     if args.planner == "pibt":
         return lambda goals: ShieldPlanner(grid, goals, args.seed, _guidance(args, grid)), None
     if args.planner in WINDOW_SEARCHES:
+        guided = args.planner in GUIDED_PLANNERS
         return (
             lambda goals: WindowPlanner(
-                grid, goals, args.window, args.time_limit_per_step, args.seed, search=args.planner
+                grid,
+                goals,
+                args.window,
+                args.time_limit_per_step,
+                args.seed,
+                _guidance(args, grid) if guided else None,
+                args.planner,
             ),
             None,
         )
@@ -178,7 +185,7 @@ def run_document(args, grid: np.ndarray, starts, goals, steps: int) -> dict:
     h = grid.shape[0]
     doc = {
         "planner": args.planner,
-        "guidance": guidance_name(args) if args.planner in SHIELD_PLANNERS else "none",
+        "guidance": guidance_name(args) if args.planner in GUIDED_PLANNERS else "none",
         "steps": steps,
         "agents": len(starts),
         "throughput": result.throughput,
