@@ -91,6 +91,23 @@ def test_a_remake_fills_a_chunk_of_goals_a_step_and_takes_over_when_it_has_them_
     assert not np.array_equal(guidance.tables([new_goal])[0], cache.tables.tables([new_goal])[0])
 
 
+def test_on_a_big_map_a_remake_spreads_its_goals_evenly_over_the_steps_to_the_next_refresh():
+    cache = DistanceCache(np.zeros((50, 50), dtype=bool))  # 2,500 free cells
+    assert cache.tables.free_cells > WEIGH_NEW_GOALS_CELLS
+    guidance = CongestionGuidance(cache, refresh=4)
+    goals = list(range(10))
+    for _ in range(4):
+        guidance.observe([(0, 0)])
+    remake, searched = guidance._remake, []
+    for _ in range(4):
+        guidance.tables(goals)
+        searched.append(remake.searched)
+        if guidance.current is not remake:
+            guidance.observe([(0, 0)])
+    assert searched == [3, 6, 8, 10], "ceil(missing / steps left) a step"
+    assert guidance.current is remake, "took over by the step before the next refresh"
+
+
 def test_a_goal_handed_out_between_remakes_on_a_big_map_ranks_by_true_distance_until_the_next():
     cache = DistanceCache(np.zeros((50, 50), dtype=bool))  # 2,500 free cells
     assert cache.tables.free_cells > WEIGH_NEW_GOALS_CELLS

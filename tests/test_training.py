@@ -36,6 +36,7 @@ def test_demo_shards_round_trip(tmp_path):
     for a, b in zip(demos, back):
         np.testing.assert_array_equal(a.grid, b.grid)
         np.testing.assert_array_equal(a.paths, b.paths)
+        np.testing.assert_array_equal(a.goals, b.goals)
         # The expert's actions replay its path exactly.
         from primal.grid import DELTAS
 
@@ -420,6 +421,29 @@ def test_a_dagger_demonstration_starts_where_the_shielded_policy_left_the_team(l
     goals = [tuple(c) for c in demo.goals.tolist()]
     validate_plan(demo.grid, starts, goals, [[tuple(c) for c in demo.paths[:, i].tolist()] for i in range(10)])
     assert len(set(goals)) == 10
+
+
+@pytest.mark.slow
+def test_a_windowed_lns_demonstration_follows_a_lifelong_prefix_and_keeps_the_goals_it_stops_short_of(tmp_path):
+    from primal.planners.window_lns import DEFAULT_HORIZON
+    from primal.policy.rollout import PolicyRunner
+    from window_checks import check_window
+
+    dist = TrainingDistribution(sizes=(12,), size_weights=(1.0,), num_agents=10, map_kinds=("maze",))
+    runner = PolicyRunner.from_file(None, mode="sample", seed=0)
+    demo = None
+    rng = np.random.default_rng(3)
+    while demo is None:
+        demo = expert_demo(rng, dist, 2.0, 0.2, 256, runner, 12, "lns", shield_patience=8, lifelong=True)
+    assert len(demo.paths) == DEFAULT_HORIZON + 1
+    configs = [[tuple(c) for c in config] for config in demo.paths.tolist()]
+    check_window(demo.grid, configs, configs[0])
+    assert (demo.paths[-1] != demo.goals).any(), "a 16-step window in a lifelong maze ends short of some goals"
+    assert all(not demo.grid[y, x] for x, y in demo.goals.tolist())
+    save_shard(tmp_path / "w.npz", [demo])
+    (back,) = load_shard(tmp_path / "w.npz")
+    np.testing.assert_array_equal(back.goals, demo.goals)
+    np.testing.assert_array_equal(back.paths, demo.paths)
 
 
 @pytest.mark.slow

@@ -3,25 +3,12 @@
 import numpy as np
 import pytest
 
-from primal.grid import Cell
 from primal.instances import maze_grid, random_grid
 from primal.lifelong.command import drawn_starts
 from primal.lifelong.tasks import DrawnGoals
 from primal.planners import window_lns
 from primal.planners.astar import distance_cache
-from primal.planners.pibt import leader_first_order
-
-
-def _check_window(grid: np.ndarray, configs: list[list[Cell]], starts: list[Cell]) -> None:
-    """Every step: free cells, moves of one cell at most, no two agents on a cell, no swaps, no rotations."""
-    assert configs[0] == [tuple(s) for s in starts]
-    for before, after in zip(configs, configs[1:]):
-        assert len(set(after)) == len(after), "two agents on one cell"
-        for (x0, y0), (x1, y1) in zip(before, after):
-            assert abs(x1 - x0) + abs(y1 - y0) <= 1 and not grid[y1, x1]
-        moved = {(a, b) for a, b in zip(before, after) if a != b}
-        assert not any((b, a) in moved for a, b in moved), "two agents swap cells"
-        assert leader_first_order(before, after) is not None, "agents rotate"
+from window_checks import check_window
 
 
 def _cost(grid, configs, goals, horizon) -> int:
@@ -45,7 +32,7 @@ def test_the_plan_is_executable_its_cost_is_reported_and_never_above_pibts(grid)
     starts, goals = _team(grid, 40, seed=1)
     res = window_lns.plan(grid, starts, goals, time_limit=30.0, horizon=12, seed=3, max_rounds=150)
     assert len(res.configs) == 13
-    _check_window(grid, res.configs, starts)
+    check_window(grid, res.configs, starts)
     assert res.cost == _cost(grid, res.configs, goals, 12)
     assert res.cost <= res.initial_cost and res.rounds == 150
 
@@ -76,6 +63,6 @@ def test_an_initial_plan_is_kept_as_the_first_plan_and_pibt_finishes_the_window(
     prefix = pibt.configs[:4]
     res = window_lns.plan(grid, starts, goals, time_limit=30.0, horizon=10, seed=2, max_rounds=0, initial=prefix)
     assert res.configs[:4] == prefix and res.cost == res.initial_cost
-    _check_window(grid, res.configs, starts)
+    check_window(grid, res.configs, starts)
     with pytest.raises(ValueError, match="start from the starts"):
         window_lns.plan(grid, starts, goals, horizon=10, initial=prefix[1:])

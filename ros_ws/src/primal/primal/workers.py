@@ -123,7 +123,7 @@ class _TrainingWorker:
         while True:
             demo, self.loaded = next_demo(rng, *self.args, self.loaded)
             if demo is not None:
-                return demo.grid, demo.paths
+                return demo.arrays()
 
     def rollout(self, cfg, weights: dict, insts: list, seed: int, worlds: list[int]):
         import numpy as np
@@ -213,9 +213,8 @@ class RayTrainingWorkers:
                 index, actor = self._in_flight.pop(ref)
                 self._ready[index] = ray.get(ref)
                 self._submit(actor)
-        grid, paths = self._ready.pop(self._next_out)
+        demo = Demo(*self._ready.pop(self._next_out))
         self._next_out += 1
-        demo = Demo(grid, paths)
         if self.out_dir is not None:
             self._pending.append(demo)
             if len(self._pending) >= self.shard_size:

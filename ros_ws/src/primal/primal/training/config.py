@@ -69,8 +69,9 @@ class TrainConfig:
     imitation_warmup_rounds: int = 0
     """Rounds at the start that are all imitation (0 = the paper: mixed from the first episode)."""
     expert: str = "odrm"
-    """Planner of the demonstrations: odrm (the paper's ODrM*, inflated by expert_epsilon) or lacam
-    (complete and fast in crowds where ODrM* gives up; its first plan, moves executable one at a time)."""
+    """Planner of the demonstrations: odrm (the paper's ODrM*, inflated by expert_epsilon), lacam
+    (complete and fast in crowds where ODrM* gives up; its first plan, moves executable one at a time) or lns
+    (the lifelong planners' windowed MAPF-LNS: the next 16 steps, improved for expert_time_limit seconds)."""
     expert_epsilon: float = 2.0
     """Inflation of the ODrM* expert (the paper: 2)."""
     expert_time_limit: float = 5.0
@@ -236,7 +237,7 @@ class TrainConfig:
         return json.dumps({k: v for k, v in self.to_dict().items() if k not in RESUMABLE_CHANGES}, sort_keys=True)
 
 
-EXPERTS = ("odrm", "lacam")
+EXPERTS = ("odrm", "lacam", "lns")
 
 
 def _eval_cell_ok(cell) -> bool:

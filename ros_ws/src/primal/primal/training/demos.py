@@ -1,8 +1,10 @@
 """Expert demonstrations: ODrM* plans on worlds from the training distribution, stored compactly.
 
-A demonstration is a world plus the expert's joint path; observations are
-rebuilt from it when training, so a shard of thousands of demonstrations is a
-few megabytes.  Shards are ``.npz`` files of plain arrays (no pickle).
+A demonstration is a world plus the expert's joint path and the agents'
+goals (the path's last cells, except for a windowed plan that stops short of
+them); observations are rebuilt from it when training, so a shard of
+thousands of demonstrations is a few megabytes.  Shards are ``.npz`` files of
+plain arrays (no pickle).
 """
 
 from __future__ import annotations
@@ -23,11 +25,16 @@ from ..plans import pad_paths
 @dataclass
 class Demo:
     grid: np.ndarray  # bool [y, x]
-    paths: np.ndarray  # int (T + 1, n, 2): joint positions, step 0 = starts, last = goals
+    paths: np.ndarray  # int (T + 1, n, 2): joint positions, step 0 = starts
+    goal_cells: np.ndarray | None = None  # int (n, 2); None: the last positions (a plan that ends on the goals)
 
     @property
     def goals(self) -> np.ndarray:
-        return self.paths[-1]
+        return self.paths[-1] if self.goal_cells is None else self.goal_cells
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(grid, paths, goals): what crosses a process boundary; ``Demo(*arrays)`` rebuilds it."""
+        return self.grid, self.paths, np.asarray(self.goals)
 
     def actions(self) -> np.ndarray:
         """int (T, n): the expert's action at each step."""
@@ -64,10 +71,12 @@ def expert_demo(
     drawn goals, the next one on each arrival) and the expert plans to the
     goals the agents hold at its end (made distinct, as a complete planner
     needs).  ``expert``
-    is odrm (ODrM* inflated by ``epsilon``) or lacam (without rotations,
-    which the gridworld cannot execute).
+    is odrm (ODrM* inflated by ``epsilon``), lacam (without rotations,
+    which the gridworld cannot execute) or lns (the lifelong planners'
+    windowed MAPF-LNS: the team's next :data:`~primal.planners.window_lns.DEFAULT_HORIZON`
+    steps, improved for ``time_limit`` seconds; goals as they are, shared ones included).
     """
-    from ..planners import lacam, odrm
+    from ..planners import lacam, odrm, window_lns
 
     inst = dist.sample(rng)
     starts, goals = inst.starts, inst.goals
@@ -86,7 +95,7 @@ def expert_demo(
             seed=seed,
         )
         starts = [p[-1] for p in life.paths]
-        goals = distinct_goals(inst.grid, starts, life.goals)
+        goals = life.goals if expert == "lns" else distinct_goals(inst.grid, starts, life.goals)
     elif prefix_policy is not None and prefix_steps > 0:
         from ..policy.rollout import run_episode
 
@@ -100,6 +109,12 @@ def expert_demo(
             shield_patience=shield_patience,
         )
         starts = [p[-1] for p in run.paths]
+    if expert == "lns":
+        window = window_lns.plan(inst.grid, starts, goals, time_limit=time_limit, seed=int(rng.integers(1 << 31)))
+        paths = np.array(window.configs, dtype=np.int64)
+        if (paths[1:] == paths[:-1]).all():
+            return None  # every agent on its goal: nothing to learn
+        return Demo(inst.grid, paths, np.array(goals, dtype=np.int64))
     if expert == "lacam":
         result = lacam.plan(
             inst.grid, starts, goals, time_limit=time_limit, seed=int(rng.integers(1 << 31)), rotations=False
@@ -124,6 +139,7 @@ def save_shard(path: str | os.PathLike, demos: list[Demo]) -> None:
             lengths=np.array([d.paths.shape[0] for d in demos], dtype=np.int32),
             grids=np.concatenate([d.grid.ravel() for d in demos]),
             paths=np.concatenate([d.paths.ravel() for d in demos]).astype(np.int16),
+            goals=np.concatenate([np.asarray(d.goals).ravel() for d in demos]).astype(np.int16),
         )
 
 
@@ -131,13 +147,16 @@ def load_shard(path: str | os.PathLike) -> list[Demo]:
     with np.load(path, allow_pickle=False) as f:
         sizes, widths, agents, lengths = f["sizes"], f["widths"], f["agents"], f["lengths"]
         grids, paths = f["grids"], f["paths"].astype(np.int64)
-    out, gi, pi = [], 0, 0
+        goals = f["goals"].astype(np.int64) if "goals" in f else None  # shards before windowed experts: none
+    out, gi, pi, ai = [], 0, 0, 0
     for h, w, n, t in zip(sizes, widths, agents, lengths):
         grid = grids[gi : gi + h * w].reshape(h, w)
         p = paths[pi : pi + t * n * 2].reshape(t, n, 2)
+        g = None if goals is None else goals[ai : ai + n * 2].reshape(n, 2)
         gi += h * w
         pi += t * n * 2
-        out.append(Demo(grid.astype(bool), p))
+        ai += n * 2
+        out.append(Demo(grid.astype(bool), p, g))
     return out
 
 
@@ -211,7 +230,7 @@ def _worker(
         demo, loaded = next_demo(rng, dist, epsilon, time_limit, max_steps, dagger, loaded)
         if demo is None:
             continue
-        queue.put((demo.grid, demo.paths))
+        queue.put(demo.arrays())
         if out_dir is not None:
             pending.append(demo)
             if len(pending) >= shard_size:
@@ -254,10 +273,10 @@ class DemoStream:
         import queue
 
         try:
-            grid, paths = self.queue.get(timeout=timeout) if timeout > 0 else self.queue.get_nowait()
+            arrays = self.queue.get(timeout=timeout) if timeout > 0 else self.queue.get_nowait()
         except queue.Empty:
             return None
-        return Demo(grid, paths)
+        return Demo(*arrays)
 
     def close(self) -> None:
         for p in self.procs:
