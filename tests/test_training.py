@@ -405,10 +405,9 @@ def test_bad_config_is_one_line(tmp_path):
     assert "unknown fields ['learning_rat']" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("lifelong", [False, True])
-def test_a_dagger_demonstration_starts_where_the_shielded_policy_left_the_team(lifelong):
-    from primal.plans import validate_plan
+def shielded_dagger_demo(expert, time_limit, lifelong):
+    """A demonstration of ``expert`` from where an untrained policy, through the shield, left 10 agents in a
+    12x12 maze after 12 steps."""
     from primal.policy.rollout import PolicyRunner
 
     dist = TrainingDistribution(sizes=(12,), size_weights=(1.0,), num_agents=10, map_kinds=("maze",))
@@ -416,7 +415,16 @@ def test_a_dagger_demonstration_starts_where_the_shielded_policy_left_the_team(l
     demo = None
     rng = np.random.default_rng(3)
     while demo is None:
-        demo = expert_demo(rng, dist, 2.0, 5.0, 256, runner, 12, "lacam", shield_patience=8, lifelong=lifelong)
+        demo = expert_demo(rng, dist, 2.0, time_limit, 256, runner, 12, expert, shield_patience=8, lifelong=lifelong)
+    return demo
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("lifelong", [False, True])
+def test_a_dagger_demonstration_starts_where_the_shielded_policy_left_the_team(lifelong):
+    from primal.plans import validate_plan
+
+    demo = shielded_dagger_demo("lacam", 5.0, lifelong)
     starts = [tuple(c) for c in demo.paths[0].tolist()]
     goals = [tuple(c) for c in demo.goals.tolist()]
     validate_plan(demo.grid, starts, goals, [[tuple(c) for c in demo.paths[:, i].tolist()] for i in range(10)])
@@ -426,15 +434,9 @@ def test_a_dagger_demonstration_starts_where_the_shielded_policy_left_the_team(l
 @pytest.mark.slow
 def test_a_windowed_lns_demonstration_follows_a_lifelong_prefix_and_keeps_the_goals_it_stops_short_of(tmp_path):
     from primal.planners.window_lns import DEFAULT_HORIZON
-    from primal.policy.rollout import PolicyRunner
     from window_checks import check_window
 
-    dist = TrainingDistribution(sizes=(12,), size_weights=(1.0,), num_agents=10, map_kinds=("maze",))
-    runner = PolicyRunner.from_file(None, mode="sample", seed=0)
-    demo = None
-    rng = np.random.default_rng(3)
-    while demo is None:
-        demo = expert_demo(rng, dist, 2.0, 0.2, 256, runner, 12, "lns", shield_patience=8, lifelong=True)
+    demo = shielded_dagger_demo("lns", 0.2, lifelong=True)
     assert len(demo.paths) == DEFAULT_HORIZON + 1
     configs = [[tuple(c) for c in config] for config in demo.paths.tolist()]
     check_window(demo.grid, configs, configs[0])
