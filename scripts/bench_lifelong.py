@@ -77,13 +77,15 @@ def main() -> int:
     p.add_argument("--limit", type=int, help="at most this many instances per cell")
     p.add_argument("--window", type=int, help="steps of a lacam or lns plan followed (default: primal lifelong's)")
     p.add_argument("--model", help="model file (default: the shipped model)")
+    p.add_argument("--shield-patience", type=int, help="the shield's patience (default: primal lifelong's)")
     args = p.parse_args()
     cells = instance_cells(args.instances, ".tasks.json", args.cells)
     if not cells:
         print(f"bench_lifelong: no KIND-AGENTS-SEED.tasks.json in {args.instances}", file=sys.stderr)
         return 2
     extra = []
-    for flag, value in (("--window", args.window), ("--model", args.model)):
+    flags = (("--window", args.window), ("--model", args.model), ("--shield-patience", args.shield_patience))
+    for flag, value in flags:
         if value is not None:
             extra += [flag, str(value)]
     print(

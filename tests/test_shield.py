@@ -160,3 +160,46 @@ def test_an_agent_on_its_goal_stays_unless_pushed_or_confident_of_a_move():
         world.step(actions, order=order)
         shield.advance(world.positions)
     assert world.all_on_goal()
+
+
+def test_an_agent_next_to_its_goal_steps_onto_it_whatever_its_policy_says():
+    # Trained where a move straight back was invalid, the policy tends to wait when its new goal is the
+    # cell it just left; the shield moves it there, as PIBT would.
+    grid = np.zeros((1, 4), dtype=bool)
+    actions, _ = StepShield(grid, [(2, 0)]).resolve([(1, 0)], np.eye(5)[[STAY]], [STAY])
+    assert actions.tolist() == [EAST]
+    actions, _ = StepShield(grid, [(3, 0)]).resolve([(1, 0)], np.eye(5)[[STAY]], [STAY])
+    assert actions.tolist() == [STAY]  # two steps away, its confident wait stands
+
+
+def _top_agent_arrival(monkeypatch, memory: int) -> int | None:
+    # Three agents in a 3x6 room where, without a memory of back-offs, the swap technique sends the agent of
+    # highest priority back from the same cell every other step and it never reaches its goal.
+    monkeypatch.setattr("primal.shield.SWAP_MEMORY", memory)
+    grid = np.array([[c == "@" for c in row] for row in ("...", ".@.", "..@", "...", "@..", "@@.")])
+    starts, goals = [(1, 2), (0, 3), (1, 4)], [(0, 1), (2, 1), (1, 0)]
+    shield = StepShield(grid, goals, patience=0, waited=[100, 90, 80])
+    world = GridWorld(grid, starts, goals)
+    for t in range(64):
+        if world.on_goal()[0]:
+            return t
+        actions, order = shield.resolve(world.positions, None)
+        world.step(actions, order=order)
+        shield.advance(world.positions)
+    return None
+
+
+def test_an_agent_that_backed_away_by_the_swap_technique_does_not_back_away_again_from_that_cell(monkeypatch):
+    assert _top_agent_arrival(monkeypatch, -1) is None  # the livelock the memory breaks
+    assert _top_agent_arrival(monkeypatch, 4) is not None
+
+
+def test_imagined_steps_leave_the_shields_memory_as_it_was():
+    grid = np.zeros((1, 5), dtype=bool)
+    shield = StepShield(grid, [(4, 0)])
+    shield.advance([(0, 0)])
+    memory = shield.memory()
+    shield.resolve([(0, 0)], None)
+    shield.advance([(1, 0)])
+    shield.recall(memory)
+    assert shield.waited.tolist() == [1] and shield.steps == 1 and shield.backed == {}

@@ -28,7 +28,13 @@ however long it has waited: so an agent that has been off its goal for
 stuck team makes progress again.  An agent on its goal stays there unless
 pushed, as in PIBT, but for a move its policy is confident of (half of its
 probability or more): a team must be on its goals at once, and a policy's
-draws step off goals now and then.  With
+draws step off goals now and then.  An agent next to its goal steps onto
+it, as in PIBT: the policy was trained where a move straight back was
+invalid, and a lifelong agent's new goal is often the cell it just left.
+An agent that backed away from a cell by the swap technique may not back
+away from that cell again for ``SWAP_MEMORY`` steps: without that memory, a
+top agent whose goal is held by an agent that wants to pass it backs away
+and returns every other step, and never arrives.  With
 ``patience=0`` every agent ranks by distance and the shield is plain PIBT
 (with the swap technique), the heuristic baseline any learned ranking must
 beat.
@@ -56,6 +62,7 @@ from .planners.astar import DistanceTables, distance_cache, table_values
 from .planners.pibt import PIBT, leader_first_order
 
 DEFAULT_PATIENCE = 8  # steps off its goal after which an agent ranks by true distance
+SWAP_MEMORY = 4  # steps during which an agent that backed away from a cell by the swap technique may not again
 CONFIDENT = 0.5  # the share of its probability a move needs to come first (and to take an agent off its goal)
 
 
@@ -90,6 +97,9 @@ class StepShield:
         self.waited = np.zeros(len(goals), dtype=np.int64) if waited is None else np.array(waited, dtype=np.int64)
         if len(self.waited) != len(goals):
             raise ValueError(f"{len(self.waited)} waiting times for a team of {len(goals)}")
+        self.steps = 0  # steps counted by advance()
+        self.backed: dict[int, tuple[int, int]] = {}  # agent -> (flat cell it backed away from, step)
+        self._backing: list[tuple[int, int]] = []  # the last resolved step's back-offs, counted by advance()
         self.set_goals(goals)
 
     def set_goals(self, goals: Sequence | np.ndarray) -> None:
@@ -151,12 +161,16 @@ class StepShield:
         self._pibt.dists = [t.data for t in tables]
         try:
             self._pibt.preferences = self._rank(pos, probabilities, chosen, held, tables)
+            self._pibt.no_swap = {
+                i for i, (c, s) in self.backed.items() if config[i] == c and self.steps - s <= SWAP_MEMORY
+            }
             order = np.argsort(-self.priorities(), kind="stable").tolist()
             nxt = self._pibt.step(config, order, sorted(held.items()))
         finally:
             self._pibt.dists = []
         if nxt is None:
             return None
+        self._backing = [(i, config[i]) for i in self._pibt.backed_off if nxt[i] != config[i]]
         nxt_arr = np.asarray(nxt, dtype=np.int64)
         dx = nxt_arr % w - pos[:, 0]
         dy = nxt_arr // w - pos[:, 1]
@@ -177,8 +191,22 @@ class StepShield:
         pos = np.asarray(positions, dtype=np.int64).reshape(-1, 2)
         on_goal = np.all(pos == self.goals, axis=1)
         self.waited = np.where(on_goal, 0, self.waited + 1)
+        self.backed.update((i, (c, self.steps)) for i, c in self._backing)
+        self._backing = []
+        self.steps += 1
         if self.guidance is not None and observe:
             self.guidance.observe(pos, step)
+
+    def memory(self) -> tuple:
+        """What :meth:`advance` changes (waiting times, back-offs, the step count), for :meth:`recall`: a caller
+        that steps an imagined copy of the world restores the shield after it."""
+        return self.waited.copy(), dict(self.backed), self.steps
+
+    def recall(self, memory: tuple) -> None:
+        """Restore what :meth:`memory` returned."""
+        waited, backed, steps = memory
+        self.waited, self.backed, self.steps = waited.copy(), dict(backed), steps
+        self._backing = []
 
     def _rank(
         self, pos: np.ndarray, probabilities, chosen, held: dict[int, int], tables: Sequence[np.ndarray]
@@ -214,6 +242,13 @@ class StepShield:
         inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
         v = np.where(inside, y * w + x, 0)
         ok = inside & ~self.grid.ravel()[v]
+        # An agent next to its goal steps onto it, as PIBT: a policy trained where a move straight back was
+        # invalid often waits when its new goal is the cell it just left.
+        beside = (ok[:, 1:] & (v[:, 1:] == self._goal_cells[rows, None])).any(axis=1)
+        for i in rows[beside].tolist():
+            prefs[i] = None
+        keep = ~beside
+        rows, v, ok = rows[keep], v[keep], ok[keep]
         d = table_values([tables[i] for i in rows.tolist()], self.tables.slot[v])
         action = np.arange(NUM_ACTIONS)
         sure = confident[rows, None] & (action == first[rows, None])

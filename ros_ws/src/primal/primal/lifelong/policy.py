@@ -71,7 +71,7 @@ class PolicyPlanner:
         shield = self.shield
         assert shield is not None, "the policy imagines steps through its shield"
         sim = GridWorld(world.grid, _cells(world.positions), _cells(world.goals))
-        waited = shield.waited.copy()
+        memory = shield.memory()
         configs = [_cells(sim.positions)]
         try:
             for k in range(steps):
@@ -80,7 +80,7 @@ class PolicyPlanner:
                 shield.advance(sim.positions, observe=False)
                 configs.append(_cells(sim.positions))
         finally:
-            shield.waited = waited
+            shield.recall(memory)
         return configs
 
 

@@ -24,7 +24,9 @@ other in a corridor do so: the pusher keeps pushing the other back.  When the
 best cell of agent ``i`` holds an agent ``j`` that has to get past ``i``
 (found by walking the corridor ahead), and there is a branching cell behind
 ``i``, ``i`` ranks its cells in reverse (it backs away) and pulls ``j`` into
-the cell it leaves, until both reach the branch and can pass.
+the cell it leaves, until both reach the branch and can pass.  A caller may
+bar agents from backing away for a step (:attr:`PIBT.no_swap`); the agents
+whose frame backed away are listed in :attr:`PIBT.backed_off`.
 
 Distances come from the map's :class:`~primal.planners.astar.DistanceTables`:
 the same true distances as :meth:`DistanceCache.dist`, but computed for all
@@ -85,6 +87,10 @@ class PIBT:
         # Per agent, the cells it ranks itself for the next step (best first), or None to rank by
         # true distance; set before each step by a caller with preferences of its own (the shield).
         self.preferences: Sequence[Sequence[int] | None] | None = None
+        # Agents that may not back away by the swap technique this step (set by a caller that remembers who
+        # backed away lately), and those whose frame backed away in the last step.
+        self.no_swap: set[int] = set()
+        self.backed_off: list[int] = []
 
     # -- one joint step ------------------------------------------------------
 
@@ -106,6 +112,7 @@ class PIBT:
         occ_next = [-1] * size
         nxt = [-1] * self.n
         self._occ_now, self._occ_next, self._next, self._config = occ_now, occ_next, nxt, config
+        self.backed_off = []
         for i, v in constraints:
             if occ_next[v] >= 0:
                 return None
@@ -225,10 +232,11 @@ class PIBT:
         v = self._config[i]
         cells = self._ranked(i, v)
         partner = -1
-        if self.swap and cells[0] != v:
+        if self.swap and cells[0] != v and i not in self.no_swap:
             partner = self._swap_partner(i, v, cells[0])
             if partner >= 0:
                 cells.reverse()
+                self.backed_off.append(i)
         return [i, cells, 0, partner]
 
     # -- swap technique ------------------------------------------------------
