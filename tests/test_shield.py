@@ -5,7 +5,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from primal.grid import DELTAS, EAST, NORTH, STAY, WEST
+from primal.grid import DELTAS, EAST, NORTH, SOUTH, STAY, WEST
 from primal.guidance import CongestionGuidance
 from primal.planners.astar import distance_cache
 from primal.plans import validate_plan
@@ -203,3 +203,14 @@ def test_imagined_steps_leave_the_shields_memory_as_it_was():
     shield.advance([(1, 0)])
     shield.recall(memory)
     assert shield.waited.tolist() == [1] and shield.steps == 1 and shield.backed == {}
+
+
+def test_a_pushed_agent_makes_way_off_the_pushers_route_rather_than_onto_its_goal():
+    # A T: agent 1 rests on its goal (1, 1); agent 0, of higher priority, comes from (0, 1) for (2, 1).
+    # Stepping aside to (1, 0) or on to (2, 1) are as far from agent 1's goal; (2, 1) is where agent 0 would
+    # push it off again, so it steps aside, whatever the seed.
+    grid = np.array([[True, False, True], [False, False, False]])
+    for seed in range(8):
+        shield = StepShield(grid, [(2, 1), (1, 1)], seed=seed, patience=0, waited=[10, 0])
+        actions, _ = shield.resolve([(0, 1), (1, 1)], None)
+        assert actions.tolist() == [EAST, SOUTH]

@@ -34,7 +34,10 @@ invalid, and a lifelong agent's new goal is often the cell it just left.
 An agent that backed away from a cell by the swap technique may not back
 away from that cell again for ``SWAP_MEMORY`` steps: without that memory, a
 top agent whose goal is held by an agent that wants to pass it backs away
-and returns every other step, and never arrives.  With
+and returns every other step, and never arrives.  An agent pushed by another
+takes, among cells as near its own goal, the one farthest from the
+pusher's goal: two agents whose goals lie side by side otherwise push each
+other off them in turn.  With
 ``patience=0`` every agent ranks by distance and the shield is plain PIBT
 (with the swap technique), the heuristic baseline any learned ranking must
 beat.
@@ -114,7 +117,9 @@ class StepShield:
         self.goals = goals
         self._goal_cells = goals[:, 1] * self.cache.width + goals[:, 0]
         # No tables yet: resolve() fetches them for its step only, so the map's store bounds their memory.
-        self._pibt = PIBT(self.cache, self._goal_cells.tolist(), [], seed=self.seed, swap=self.swap, rotations=False)
+        self._pibt = PIBT(
+            self.cache, self._goal_cells.tolist(), [], seed=self.seed, swap=self.swap, rotations=False, make_way=True
+        )
 
     @property
     def tables(self) -> DistanceTables | CongestionGuidance:

@@ -56,7 +56,9 @@ class PIBT:
     ``dists[i]`` is agent ``i``'s table indexed by slot (:func:`distance_views`; by default those of the
     map's store); a caller that fetches them step by step may assign :attr:`dists` before each step.
     ``seed`` drives the random tie-breaking; ``swap`` enables the swap
-    technique; ``rotations=False`` forbids cyclic moves (see the module text).
+    technique; ``rotations=False`` forbids cyclic moves (see the module text); ``make_way``: an agent pushed
+    by another breaks ties between its cells farthest from the pusher's goal first (off its way: the
+    collision shield's rule).
     """
 
     def __init__(
@@ -67,6 +69,7 @@ class PIBT:
         seed: int = 0,
         swap: bool = True,
         rotations: bool = True,
+        make_way: bool = False,
     ):
         self.nbrs = cache.nbrs
         self.size = cache.size
@@ -77,6 +80,7 @@ class PIBT:
         self.rng = random.Random(seed)
         self.swap = swap
         self.rotations = rotations
+        self.make_way = make_way
         # A dead end holding an agent on its own goal is ignored when walking
         # corridors for the swap technique: that agent need not move.
         self.dead_end = cache.dead_ends
@@ -136,15 +140,19 @@ class PIBT:
             return None
         return nxt
 
-    def _ranked(self, i: int, v: int) -> list[int]:
+    def _ranked(self, i: int, v: int, pusher: int = -1) -> list[int]:
         """Agent ``i``'s candidate cells from ``v``: closer to its goal first, then staying, then
-        farther, each class nearest first; among equals, cells nobody stands on first, the rest in random
-        order.  An agent
-        with :attr:`preferences` of its own takes those instead."""
+        farther, each class nearest first; among equals, with ``make_way`` and a ``pusher``, cells farther
+        from the pusher's goal first, then cells nobody stands on, the rest in random order.  An agent with
+        :attr:`preferences` of its own takes those instead, pushed and with ``make_way`` regrouped into the
+        same classes, each cell farther from the pusher's goal first (its own order breaking ties)."""
         own = self.preferences[i] if self.preferences is not None else None
-        if own is not None:
-            return list(own)
         d, slot = self.dists[i], self.slot
+        if own is not None:
+            if pusher < 0 or not self.make_way:
+                return list(own)
+            dv, dp = d[slot[v]], self.dists[pusher]
+            return sorted(own, key=lambda u: (0 if d[slot[u]] < dv else (1 if u == v else 2), -dp[slot[u]]))
         dv = d[slot[v]]
         nb = self.nbrs[v]
         closer = [u for u in nb if d[slot[u]] < dv]
@@ -152,19 +160,23 @@ class PIBT:
         # Nearest first: on weighted tables (congestion guidance) neighbours differ by more than one step.  On
         # true distances every neighbour of a class is as far, and the stable sort keeps the tie-break.
         if len(closer) > 1:
-            self._tie_break(closer)
+            self._tie_break(closer, pusher)
             closer.sort(key=lambda u: d[slot[u]])
         closer.append(v)
         if farther:
             if len(farther) > 1:
-                self._tie_break(farther)
+                self._tie_break(farther, pusher)
                 farther.sort(key=lambda u: d[slot[u]])
             closer.extend(farther)
         return closer
 
-    def _tie_break(self, cells: list[int]) -> None:
+    def _tie_break(self, cells: list[int], pusher: int = -1) -> None:
         occ = self._occ_now
-        if len(cells) == 2:
+        if pusher >= 0 and self.make_way:
+            # Out of the pusher's way first: a cell nearer its goal is where it will push again next step.
+            dp, slot, rnd = self.dists[pusher], self.slot, self.rng.random
+            cells.sort(key=lambda u: (-dp[slot[u]], occ[u] >= 0, rnd()))
+        elif len(cells) == 2:
             a, b = cells
             ta, tb = occ[a] >= 0, occ[b] >= 0
             if ta > tb or (ta == tb and self.rng.random() < 0.5):
@@ -178,7 +190,7 @@ class PIBT:
         occ_now, occ_next, nxt, config = self._occ_now, self._occ_next, self._next, self._config
         check_cycles = not self.rotations
         # Frame: [agent, ranked cells, next index, swap partner or -1]
-        stack = [self._frame(root)]
+        stack = [self._frame(root, -1)]
         outcome = None  # result of the frame just popped, for the one below
         while stack:
             frame = stack[-1]
@@ -203,7 +215,7 @@ class PIBT:
                         outcome = True
                         break
                     frame[2] = k
-                    stack.append(self._frame(j))
+                    stack.append(self._frame(j, i))
                     break
                 else:
                     # No cell: stay (the pusher, whose reservation this overwrites, backtracks).
@@ -228,9 +240,9 @@ class PIBT:
             outcome = True
         return bool(outcome)
 
-    def _frame(self, i: int) -> list:
+    def _frame(self, i: int, pusher: int) -> list:
         v = self._config[i]
-        cells = self._ranked(i, v)
+        cells = self._ranked(i, v, pusher)
         partner = -1
         if self.swap and cells[0] != v and i not in self.no_swap:
             partner = self._swap_partner(i, v, cells[0])
