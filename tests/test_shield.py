@@ -214,3 +214,10 @@ def test_a_pushed_agent_makes_way_off_the_pushers_route_rather_than_onto_its_goa
         shield = StepShield(grid, [(2, 1), (1, 1)], seed=seed, patience=0, waited=[10, 0])
         actions, _ = shield.resolve([(0, 1), (1, 1)], None)
         assert actions.tolist() == [EAST, SOUTH]
+
+
+def test_a_bare_move_next_to_the_goal_is_still_executed_as_asked():
+    grid = np.zeros((1, 4), dtype=bool)
+    no_distribution = np.full((1, 5), np.nan)
+    actions, _ = StepShield(grid, [(2, 0)]).resolve([(1, 0)], no_distribution, [WEST])
+    assert actions.tolist() == [WEST]

@@ -29,8 +29,9 @@ stuck team makes progress again.  An agent on its goal stays there unless
 pushed, as in PIBT, but for a move its policy is confident of (half of its
 probability or more): a team must be on its goals at once, and a policy's
 draws step off goals now and then.  An agent next to its goal steps onto
-it, as in PIBT: the policy was trained where a move straight back was
-invalid, and a lifelong agent's new goal is often the cell it just left.
+it, as in PIBT, unless it sent a bare move: the policy was trained where a
+move straight back was invalid, and a lifelong agent's new goal is often the
+cell it just left.
 An agent that backed away from a cell by the swap technique may not back
 away from that cell again for ``SWAP_MEMORY`` steps: without that memory, a
 top agent whose goal is held by an agent that wants to pass it backs away
@@ -247,9 +248,10 @@ class StepShield:
         inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
         v = np.where(inside, y * w + x, 0)
         ok = inside & ~self.grid.ravel()[v]
-        # An agent next to its goal steps onto it, as PIBT: a policy trained where a move straight back was
-        # invalid often waits when its new goal is the cell it just left.
-        beside = (ok[:, 1:] & (v[:, 1:] == self._goal_cells[rows, None])).any(axis=1)
+        # An agent with a distribution that is next to its goal steps onto it, as PIBT: a policy trained where
+        # a move straight back was invalid often waits when its new goal is the cell it just left.  A bare move
+        # (no distribution) is a robot's own decision and keeps its place.
+        beside = (ok[:, 1:] & (v[:, 1:] == self._goal_cells[rows, None])).any(axis=1) & (total[rows] > 0)
         for i in rows[beside].tolist():
             prefs[i] = None
         keep = ~beside
