@@ -120,8 +120,9 @@ def test_policy_step_share_counts_until_final_arrival():
     assert policy_step_share([[(2, 0)]], [(2, 0)], []) == 1.0
 
 
-def solve_with_a_still_policy(tmp_path, planner: str, *options: str) -> dict:
-    """``primal solve`` on a 12x12 instance with a policy that always stays: its PLAN.json, validated."""
+def solve_with_a_still_policy(tmp_path, planner: str, *options: str, instance=(9, 12, 0.2, 10)) -> dict:
+    """``primal solve`` on a random instance (seed, side, density, agents; by default 12x12) with a policy that
+    always stays: its PLAN.json, validated."""
     import json
 
     from primal.cli import main
@@ -129,7 +130,8 @@ def solve_with_a_still_policy(tmp_path, planner: str, *options: str) -> dict:
     from primal.movingai import write_map, write_scen
     from primal.policy.model_io import save_model
 
-    inst = random_instance(np.random.default_rng(9), 12, 0.2, 10)
+    seed, side, density, agents = instance
+    inst = random_instance(np.random.default_rng(seed), side, density, agents)
     write_map(tmp_path / "m.map", inst.grid)
     write_scen(tmp_path / "m.scen", "m.map", inst.grid, inst.starts, inst.goals)
     save_model(tmp_path / "stay.safetensors", fixed_policy(STAY).net)
@@ -154,13 +156,23 @@ def test_primal_solve_writes_the_plan(tmp_path, planner):
         assert "rescues" not in doc and "policy_step_share" not in doc
 
 
-@pytest.mark.parametrize(
-    "planner, stall", [("primal+rescue", DEFAULT_STALL_STEPS), ("primal+shield+rescue", SHIELD_STALL_STEPS)]
-)
-def test_the_rescue_waits_its_planners_default_stall(tmp_path, planner, stall):
-    # Through the shield the rescue comes sooner: a crowd there circles rather than deadlocks.
-    doc = solve_with_a_still_policy(tmp_path, planner)
-    assert doc["rescues"][0]["step"] == stall
+def test_the_rescue_waits_its_planners_default_stall(tmp_path):
+    from primal.grid import movingai_to_world
+    from primal.movingai import read_map, read_scen
+
+    doc = solve_with_a_still_policy(tmp_path, "primal+rescue")
+    assert doc["rescues"][0]["step"] == DEFAULT_STALL_STEPS
+    # Through the shield even a policy that always asks to stay gets closer (the cells nearer its goal rank
+    # first), so a team stalls only where the shield circles: on this crowded 8x8 map, after some progress.
+    # The rescue comes sooner there: a crowd circles rather than deadlocks.
+    doc = solve_with_a_still_policy(tmp_path, "primal+shield+rescue", instance=(9, 8, 0.35, 10))
+    grid = read_map(str(tmp_path / "m.map"))
+    goals = [t.goal for t in read_scen(str(tmp_path / "m.scen"), grid)]
+    paths = [[movingai_to_world(tuple(c), grid.shape[0]) for c in p] for p in doc["paths"]]
+    progress = Progress(grid, SHIELD_STALL_STEPS)
+    progress.restart(0, [p[0] for p in paths], goals)
+    first_stall = next(t for t in range(1, len(paths[0])) if progress.stalled(t, [p[t] for p in paths], goals))
+    assert doc["rescues"][0]["step"] == first_stall > SHIELD_STALL_STEPS
 
 
 def test_a_long_walk_is_progress_and_pacing_is_a_stall():

@@ -73,9 +73,9 @@ def test_the_joint_move_is_conflict_free_and_executes_in_the_world_whatever_the_
     assert (world.positions == after).all()
 
 
-def test_one_hot_distributions_without_conflicts_execute_exactly_what_was_asked():
+def test_one_hot_distributions_toward_the_goals_without_conflicts_execute_exactly_what_was_asked():
     grid = np.zeros((5, 5), dtype=bool)
-    starts, goals = [(0, 0), (4, 4), (2, 2)], [(4, 0), (0, 4), (2, 2)]
+    starts, goals = [(0, 0), (4, 4), (2, 2)], [(4, 0), (0, 4), (2, 4)]
     asked = np.array([EAST, WEST, NORTH])
     probs = np.eye(5)[asked]
     for patience in (1, 8):
@@ -92,21 +92,15 @@ def test_an_agent_asking_for_an_occupied_cell_gets_it_when_its_holder_makes_room
     assert order == [1, 0]  # the leader moves first
 
 
-def test_a_stuck_agent_falls_back_to_true_distance_after_its_patience():
-    # The policy always prefers to stay; an agent off its goal moves anyway once its patience is spent.
-    grid = np.zeros((1, 5), dtype=bool)
-    shield = StepShield(grid, [(4, 0)], patience=3)
-    world = GridWorld(grid, [(0, 0)], [(4, 0)])
-    stay = np.eye(5)[[STAY]]
-    moved_at = None
-    for t in range(8):
-        actions, order = shield.resolve(world.positions, stay)
-        if actions[0] != STAY and moved_at is None:
-            moved_at = t
-        world.step(actions, order=order)
-        shield.advance(world.positions)
-    assert moved_at == 3
-    assert world.all_on_goal()
+def test_an_agent_off_its_goal_for_its_patience_drops_the_policys_order_for_pibts():
+    # Both NORTH and EAST bring agent 0 closer; its policy prefers EAST, where agent 1 stands on its goal.
+    # Within its patience it takes EAST and pushes agent 1 off; after it, PIBT's tie-break: the free cell.
+    grid = np.zeros((3, 3), dtype=bool)
+    probs = np.array([[0.05, 0.05, 0.9, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0, 0.0]])
+    for waited, expected in ((2, EAST), (3, NORTH)):
+        shield = StepShield(grid, [(2, 2), (1, 0)], patience=3, waited=[waited, 0])
+        actions, _ = shield.resolve([(0, 0), (1, 0)], probs)
+        assert actions[0] == expected
 
 
 def test_bad_team_sizes_are_refused():
@@ -129,24 +123,29 @@ def test_plain_pibt_rolled_out_in_the_world_solves_a_crowded_room():
     validate_plan(grid, starts, goals, paths)
 
 
-def test_a_confident_move_comes_first_and_otherwise_the_cells_closer_to_the_goal():
-    grid = np.zeros((1, 5), dtype=bool)
-    goals = [(4, 0)]
-    unsure = np.array([[0.1, 0.0, 0.3, 0.0, 0.35]])  # WEST (away from the goal) likeliest, but under half
-    actions, _ = StepShield(grid, goals).resolve([(2, 0)], unsure, [WEST])
-    assert actions.tolist() == [EAST]
-    sure = np.array([[0.1, 0.0, 0.2, 0.0, 0.7]])
-    actions, _ = StepShield(grid, goals).resolve([(2, 0)], sure, [WEST])
-    assert actions.tolist() == [WEST]
+def test_the_policy_chooses_among_the_cells_closer_to_the_goal_and_waits_only_where_they_are_taken():
+    grid = np.zeros((3, 3), dtype=bool)
+    goals = [(2, 2)]
+    # From (0, 0) both NORTH and EAST get closer: the likelier of the two, however sure a wait or detour is.
+    for probs, expected in (([0.05, 0.1, 0.15, 0.0, 0.7], EAST), ([0.8, 0.12, 0.08, 0.0, 0.0], NORTH)):
+        actions, _ = StepShield(grid, goals).resolve([(0, 0)], np.array([probs]), [WEST])
+        assert actions.tolist() == [expected]
+    # Its one closer cell held by a robot that stays: it waits, however sure of a detour.
+    goals = [(1, 2), (1, 1)]
+    for probs in ([0.6, 0.0, 0.2, 0.0, 0.2], [0.1, 0.0, 0.1, 0.0, 0.8]):
+        actions, _ = StepShield(grid, goals).resolve([(1, 0), (1, 1)], np.array([probs] * 2), fixed=[1])
+        assert actions[0] == STAY
 
 
-def test_an_agent_on_its_goal_stays_unless_pushed_or_confident_of_a_move():
+def test_an_agent_on_its_goal_stays_unless_pushed_or_it_sent_a_bare_move():
     grid = np.zeros((1, 4), dtype=bool)
     drifting = np.array([[0.3, 0.0, 0.35, 0.0, 0.35]])  # on its goal, drawn EAST by a sample
     actions, _ = StepShield(grid, [(1, 0)]).resolve([(1, 0)], drifting, [EAST])
     assert actions.tolist() == [STAY]
     actions, _ = StepShield(grid, [(1, 0)]).resolve([(1, 0)], np.eye(5)[[EAST]], [EAST])
-    assert actions.tolist() == [EAST]
+    assert actions.tolist() == [STAY]  # however sure its policy is
+    actions, _ = StepShield(grid, [(1, 0)]).resolve([(1, 0)], np.full((1, 5), np.nan), [EAST])
+    assert actions.tolist() == [EAST]  # a robot's own decision
     # pushed: agent 1 must pass agent 0's goal in a corridor with a side pocket at (1, 1); agent 0, whose
     # policy keeps saying STAY, makes room and comes back
     grid = np.array([[False, False, False], [True, False, True]])
@@ -168,8 +167,6 @@ def test_an_agent_next_to_its_goal_steps_onto_it_whatever_its_policy_says():
     grid = np.zeros((1, 4), dtype=bool)
     actions, _ = StepShield(grid, [(2, 0)]).resolve([(1, 0)], np.eye(5)[[STAY]], [STAY])
     assert actions.tolist() == [EAST]
-    actions, _ = StepShield(grid, [(3, 0)]).resolve([(1, 0)], np.eye(5)[[STAY]], [STAY])
-    assert actions.tolist() == [STAY]  # two steps away, its confident wait stands
 
 
 def _top_agent_arrival(monkeypatch, memory: int) -> int | None:

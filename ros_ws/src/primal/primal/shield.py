@@ -10,28 +10,29 @@ Local MAPF Policies with Heuristic Search" (ICAPS 2024).  An agent that wants
 a cell held by an undecided agent lends it its priority, and that agent must
 make room first or the asker takes its next choice.
 
-The ranking.  A move the agent is confident of (its chosen move, or its
-likeliest, holding half of its probability or more) comes first, so a
-confident policy, or a robot that sends a bare move, gets what it asked for
-when nobody is in the way.  The other cells follow in PIBT's classes (closer
-to the goal, staying, farther), each class in the order of the agent's
-probabilities.  Measured against ranking every cell by probability alone
-(CS-PIBT as published) on POGEMA's maps, this solves more and costs less
-(docs/crowds.md).  PIBT's swap technique applies to every agent.
+The ranking.  An agent's cells come in PIBT's classes (closer to the goal,
+staying, farther), each class in the order of the agent's probabilities:
+the policy chooses among the moves that bring it closer, and waits or
+detours only where those are taken.  A robot that sends a bare move (no
+distribution) gets the move it asked for first.  Measured on POGEMA's maps
+against ranking every cell by probability alone (CS-PIBT as published) and
+against letting a move the policy is confident of (half of its probability)
+come first, wait or detour, this solves more and reaches more goals
+(docs/crowds.md, docs/lifelong.md).  PIBT's swap technique applies to every
+agent.
 
 Priorities are PIBT's: the steps since an agent was last on its goal, plus a
-fixed random fraction that breaks ties.  PIBT's progress guarantee (the agent
-of highest priority gets one step closer to its goal) holds only for agents
-that rank by true distance, and a learned policy may prefer to wait or detour
-however long it has waited: so an agent that has been off its goal for
-``patience`` steps or more ranks by true distance, and the top agent of a
-stuck team makes progress again.  An agent on its goal stays there unless
-pushed, as in PIBT, but for a move its policy is confident of (half of its
-probability or more): a team must be on its goals at once, and a policy's
-draws step off goals now and then.  An agent next to its goal steps onto
-it, as in PIBT, unless it sent a bare move: the policy was trained where a
-move straight back was invalid, and a lifelong agent's new goal is often the
-cell it just left.
+fixed random fraction that breaks ties.  An agent with a distribution ranks
+the cells closer to its goal first, so PIBT's progress guarantee (the agent
+of highest priority gets one step closer to its goal) holds for it; a robot's
+bare move may wait or detour however long it has waited.  So an agent that
+has been off its goal for ``patience`` steps or more ranks as PIBT does, its
+tie-breaks (free cells first) in place of the policy's order, and the top
+agent of a stuck team makes progress again.  An agent on its goal stays there unless
+pushed, as in PIBT (a robot's bare move off it excepted).  An agent next to
+its goal steps onto it, as in PIBT, unless it sent a bare move: the policy
+was trained where a move straight back was invalid, and a lifelong agent's
+new goal is often the cell it just left.
 An agent that backed away from a cell by the swap technique may not back
 away from that cell again for ``SWAP_MEMORY`` steps: without that memory, a
 top agent whose goal is held by an agent that wants to pass it backs away
@@ -67,7 +68,6 @@ from .planners.pibt import PIBT, leader_first_order
 
 DEFAULT_PATIENCE = 8  # steps off its goal after which an agent ranks by true distance
 SWAP_MEMORY = 4  # steps during which an agent that backed away from a cell by the swap technique may not again
-CONFIDENT = 0.5  # the share of its probability a move needs to come first (and to take an agent off its goal)
 
 
 class StepShield:
@@ -145,10 +145,9 @@ class StepShield:
         ``probabilities`` (float (n, 5), by action id; None: rank every agent
         by true distance) may hold anything: NaN, negative or all-zero rows
         are read as "no preference", which ranks by true distance.
-        ``chosen`` (int (n,)) is the action each agent picked from its
-        distribution (a sampled one, say): it comes first in the agent's
-        ranking when it holds half of the probability or more, or when the
-        row gives none (see :meth:`_rank`).  ``fixed`` agents stay;
+        ``chosen`` (int (n,)) is the action each agent asked for: it comes
+        first in the ranking of an agent whose row gives no distribution (a
+        robot's bare move, see :meth:`_rank`).  ``fixed`` agents stay;
         ``planned`` maps agents to the cell they must reach (a neighbour or
         their own: a complete planner's move).  None when the planned moves
         conflict among themselves or with the fixed agents.  Every agent is
@@ -218,28 +217,24 @@ class StepShield:
         self, pos: np.ndarray, probabilities, chosen, held: dict[int, int], tables: Sequence[np.ndarray]
     ) -> list[list[int] | None]:
         """Each agent's candidate cells, best first, or None (rank by true distance, as PIBT) where it has no
-        usable preference, has waited ``patience`` steps, or is on its goal and not confident of a move.
+        usable preference, has waited ``patience`` steps, is on its goal or is next to it.
 
-        A move the agent is confident of (its chosen action, else its likeliest, holding half of its
-        probability or more) comes first; then PIBT's classes, cells closer to the goal, staying, cells
-        farther, each ordered by the agent's probabilities (true distance breaking ties).  ``tables``: each
-        agent's table of the distances the shield ranks by."""
+        PIBT's classes, cells closer to the goal, staying, cells farther, each ordered by the agent's
+        probabilities (true distance breaking ties); a bare move (an asked action, no distribution) comes
+        first, even off the goal or beside it.  ``tables``: each agent's table of the distances the shield
+        ranks by."""
         n = len(pos)
         prefs: list[list[int] | None] = [None] * n
         if probabilities is None or self.patience == 0:
             return prefs
         p = np.asarray(probabilities, dtype=np.float64).reshape(n, NUM_ACTIONS)
         p = np.where(np.isfinite(p) & (p > 0), p, 0.0)
-        total = p.sum(axis=1)
-        first = p.argmax(axis=1)
-        asked = np.zeros(n, dtype=bool)
-        if chosen is not None:
-            chosen = np.asarray(chosen, dtype=np.int64).reshape(n)
-            asked = (chosen >= 0) & (chosen < NUM_ACTIONS)
-            first = np.where(asked, chosen, first)
-        confident = p[np.arange(n), first] >= CONFIDENT * total  # a move sent without probabilities counts as sure
+        spread = p.sum(axis=1) > 0
+        chosen = np.full(n, -1) if chosen is None else np.asarray(chosen, dtype=np.int64).reshape(n)
+        asked = (chosen >= 0) & (chosen < NUM_ACTIONS)
+        bare = asked & ~spread  # a robot's own decision, kept in first place
         on_goal = np.all(pos == self.goals, axis=1)
-        usable = ((total > 0) | asked) & (self.waited < self.patience) & (~on_goal | (confident & (first != STAY)))
+        usable = (spread | bare) & (self.waited < self.patience) & (~on_goal | (bare & (chosen != STAY)))
         usable[list(held)] = False
         rows = np.flatnonzero(usable)
         h, w = self.grid.shape
@@ -249,17 +244,14 @@ class StepShield:
         v = np.where(inside, y * w + x, 0)
         ok = inside & ~self.grid.ravel()[v]
         # An agent with a distribution that is next to its goal steps onto it, as PIBT: a policy trained where
-        # a move straight back was invalid often waits when its new goal is the cell it just left.  A bare move
-        # (no distribution) is a robot's own decision and keeps its place.
-        beside = (ok[:, 1:] & (v[:, 1:] == self._goal_cells[rows, None])).any(axis=1) & (total[rows] > 0)
-        for i in rows[beside].tolist():
-            prefs[i] = None
+        # a move straight back was invalid often waits when its new goal is the cell it just left.
+        beside = (ok[:, 1:] & (v[:, 1:] == self._goal_cells[rows, None])).any(axis=1) & spread[rows]
         keep = ~beside
         rows, v, ok = rows[keep], v[keep], ok[keep]
         d = table_values([tables[i] for i in rows.tolist()], self.tables.slot[v])
         action = np.arange(NUM_ACTIONS)
-        sure = confident[rows, None] & (action == first[rows, None])
-        rank = np.select([sure, d < d[:, STAY, None], action == STAY], [0, 1, 2], 3)
+        first = bare[rows, None] & (action == chosen[rows, None])
+        rank = np.select([first, d < d[:, STAY, None], action == STAY], [0, 1, 2], 3)
         rank[~ok] = 4  # not a cell to move to: sorted last and cut off
         # Sorted by (rank, -probability, distance, cell); the cells are distinct, so the order is total.
         best = np.lexsort((v, d, -p[rows], rank), axis=1)

@@ -218,10 +218,10 @@ class DistanceDecider(_OnOneMap):
     its goal (of equals, one into a cell no robot stands on, then the lowest action id; STAY on the goal) and
     states no preference among the others (uniform probabilities).
 
-    The sim's shield ranks the cells of a robot without a confident preference as PIBT does (closer, stay,
-    farther, by true distance), so under ``step_resolution: shield`` the fleet steps as plain PIBT: the same
-    moves from the same states, whatever model is shipped.  Under ``random_order`` the asks execute as sent,
-    and two robots that face each other in a corridor wait for ever.
+    The sim's shield ranks a robot's cells in PIBT's classes (closer, stay, farther), its probabilities ordering
+    each and true distance breaking their ties, so under ``step_resolution: shield`` the fleet steps as plain
+    PIBT: the same moves from the same states, whatever model is shipped.  Under ``random_order`` the asks
+    execute as sent, and two robots that face each other in a corridor wait for ever.
     """
 
     PROBABILITIES = np.full(NUM_ACTIONS, 1.0 / NUM_ACTIONS, dtype=np.float32)
